@@ -57,7 +57,22 @@ make_venv() {
     log "creating $dir from $lock (a few minutes on a fresh machine)"
     rm -rf "$dir"
     "$PYTHON" -m venv "$dir"
-    "$dir/bin/python" -m pip install -q --disable-pip-version-check -r "$lock" 2> >(grep -v "is ignored: it is neither" >&2)
+    # The lock is a complete `pip freeze`, so it is installed with --no-deps: mediapipe's declared
+    # dependencies (opencv-contrib-python, which would overwrite opencv-python-headless's cv2; jax,
+    # jaxlib, sentencepiece, sounddevice; protobuf<5) must not be pulled in (requirements/bpy50.in).
+    "$dir/bin/python" -m pip install -q --disable-pip-version-check --no-deps -r "$lock" \
+        2> >(grep -v "is ignored: it is neither" >&2)
+    # Check the lock is complete. `pip check` is expected to report only mediapipe 0.10.21:
+    # "requires jax / jaxlib / opencv-contrib-python / sentencepiece / sounddevice, which is not
+    # installed" and "has requirement protobuf<5,>=4.25.3, but you have protobuf 6.33.6" (all
+    # deliberate, see requirements/bpy50.in). Anything else means the lock is missing a package.
+    local unexpected
+    unexpected="$("$dir/bin/pip" check --disable-pip-version-check 2>&1 | grep -v '^mediapipe 0\.10\.21 ' \
+        | grep -v '^No broken requirements found' || true)"
+    if [ -n "$unexpected" ]; then
+        printf '[setup] %s is incomplete or inconsistent (pip check):\n%s\n' "$lock" "$unexpected" >&2
+        exit 1
+    fi
     echo "$want" > "$dir/.posesynth-lock"
 }
 

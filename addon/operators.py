@@ -279,6 +279,9 @@ class EstimateImage(bpy.types.Operator):
     filepath: StringProperty(name="Estimate file", subtype="FILE_PATH", default="",
                              description="Where the estimate goes (default: Blender's temporary folder)")
     import_result: BoolProperty(name="Import", default=True)
+    onto_body: BoolProperty(name="Onto body", default=False,
+                            description="Also pose a new body template like the imported estimate")
+    body: EnumProperty(name="Body template", items=BODY_ITEMS, default="mannequin")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         settings = context.scene.posesynth
@@ -299,7 +302,11 @@ class EstimateImage(bpy.types.Operator):
                              search_path=actions.pipeline_checkout())
             settings.estimate_path = out
             if self.import_result:
-                import_estimate(out, context.scene)
+                arm = import_estimate(out, context.scene)
+                if self.onto_body:
+                    from datagen.blender.estimate_retarget import retarget_estimate
+
+                    retarget_estimate(arm, self.body, context.scene, _path(prefs.data_dir) or None)
         except Exception as exc:
             return _fail(self, exc)
         self.report({"INFO"}, f"PoseSynth: estimate written to {out}")
@@ -317,15 +324,25 @@ class ImportEstimate(bpy.types.Operator, ImportHelper):
     filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
     configure_render: BoolProperty(name="Set scene camera and resolution", default=True)
     background_image: BoolProperty(name="Image as camera background", default=True)
+    onto_body: BoolProperty(name="Onto body", default=False,
+                            description="Also pose a new body template like the estimate (retargeted)")
+    body: EnumProperty(name="Body template", items=BODY_ITEMS, default="mannequin",
+                       description="The body the estimate is retargeted onto (with Onto body)")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         if not self.filepath:
             return _fail(self, "choose an estimate file (.json)")
+        body = None
         try:
             from datagen.blender.estimate_import import import_estimate
 
             arm = import_estimate(_path(self.filepath), context.scene, configure_render=self.configure_render,
                                   background_image=self.background_image)
+            if self.onto_body:
+                from datagen.blender.estimate_retarget import retarget_estimate
+
+                body = retarget_estimate(arm, self.body, context.scene,
+                                         _path(preferences.get(context).data_dir) or None)
         except Exception as exc:
             return _fail(self, exc)
         context.scene.posesynth.estimate_path = self.filepath
@@ -337,7 +354,8 @@ class ImportEstimate(bpy.types.Operator, ImportHelper):
             view_layer.objects.active = arm
         if arm["posesynth_image"] and not arm["posesynth_image_loaded"]:
             self.report({"WARNING"}, f"PoseSynth: image {arm['posesynth_image']} not found; no background image")
-        self.report({"INFO"}, f"PoseSynth: imported {arm.name} under {arm.parent.name}")
+        onto = f"; {body.name} posed like it" if body is not None else ""
+        self.report({"INFO"}, f"PoseSynth: imported {arm.name} under {arm.parent.name}{onto}")
         return {"FINISHED"}
 
 

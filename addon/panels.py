@@ -102,7 +102,8 @@ class DatasetPanel(_PoseSynthPanel, bpy.types.Panel):
 
 
 class EstimatePanel(_PoseSynthPanel, bpy.types.Panel):
-    """Estimate: run estimator A or B on an image or the last render; import an estimate file."""
+    """Estimate: run estimator A or B on an image or the last render; import an estimate file (optionally
+    retargeted onto a body template)."""
 
     bl_idname = "POSESYNTH_PT_estimate"
     bl_label = "Estimate"
@@ -114,10 +115,15 @@ class EstimatePanel(_PoseSynthPanel, bpy.types.Panel):
         if not s.use_last_render:
             col.prop(s, "image_path")
         col.prop(s, "estimator")
+        row = col.row(align=True)
+        row.prop(s, "estimate_onto_body")
+        if s.estimate_onto_body:
+            row.prop(s, "estimate_body", text="")
         op = col.operator("posesynth.estimate_image", icon="PLAY")
         op.image, op.use_last_render, op.estimator = s.image_path, s.use_last_render, s.estimator
+        op.onto_body, op.body = s.estimate_onto_body, s.estimate_body
         op = col.operator("posesynth.import_estimate", text="Import estimate", icon="IMPORT")
-        op.filepath = s.estimate_path
+        op.filepath, op.onto_body, op.body = s.estimate_path, s.estimate_onto_body, s.estimate_body
         if s.estimate_path:
             col.label(text=f"Estimate: {bpy.path.basename(s.estimate_path)}", icon="FILE")
 

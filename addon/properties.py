@@ -85,6 +85,11 @@ class PoseSynthSettings(bpy.types.PropertyGroup):
                                   description="Estimate the last preview render instead of an image file")
     estimator: EnumProperty(name="Estimator", items=ESTIMATOR_ITEMS, default="A")
     estimate_path: StringProperty(name="Estimate file", subtype="FILE_PATH", default="")
+    estimate_onto_body: BoolProperty(name="Onto body", default=False,
+                                     description="Also pose a new body template like the imported estimate "
+                                                 "(retargeted: bones along the estimate's segments)")
+    estimate_body: EnumProperty(name="Body template", items=BODY_ITEMS, default="mannequin",
+                                description="The body an imported estimate is retargeted onto")
 
 
 class PoseSynthJob(bpy.types.PropertyGroup):

@@ -294,6 +294,27 @@ def test_render_dataset_and_import_round_trip(session: SimpleNamespace) -> None:
 
 
 @pytest.mark.bpy
+def test_import_estimate_onto_body(session: SimpleNamespace) -> None:
+    """``onto_body``: the imported estimate also poses a new body template (datagen.blender.estimate_retarget):
+    its pelvis on the estimate's, its limb bones along the estimate's segments."""
+    from datagen.blender.estimate_retarget import SOURCE_PROP, joint_errors, segment_angles
+
+    bpy = session.bpy
+    work = session.work / "onto"
+    work.mkdir(exist_ok=True)
+    est_path = _fixture_estimates(work)[0]
+    before = set(bpy.context.scene.objects)
+    assert bpy.ops.posesynth.import_estimate(filepath=str(est_path), onto_body=True, body="mannequin") == {"FINISHED"}
+    arm = bpy.context.view_layer.objects.active
+    bodies = [o for o in set(bpy.context.scene.objects) - before if o.get(SOURCE_PROP) == arm.name]
+    assert len(bodies) == 1 and bodies[0].get("posesynth_body") == "mannequin"
+    assert joint_errors(arm, bodies[0])["pelvis"] < 1e-4
+    angles = segment_angles(arm, bodies[0])
+    limbs = [k for k in angles if k.split("->")[1] in ("l_elbow", "l_wrist", "r_knee", "r_ankle")]
+    assert len(limbs) == 4 and max(angles[k] for k in limbs) < 0.5, angles
+
+
+@pytest.mark.bpy
 def test_dataset_job_progress_and_cancel(session: SimpleNamespace) -> None:
     """What the modal operator drives: a job reports progress and stops on cancel (samples kept)."""
     import time
@@ -417,11 +438,15 @@ def test_panels_draw(session: SimpleNamespace) -> None:
             assert any(c[0] == ("progress" if progress else "label") for c in calls)
     finally:
         state.running, state.progress, state.status = False, 0.0, ""
-    for last in (True, False):
-        s.use_last_render = last
-        props, ops = _check_calls(bpy, _draw(panels.EstimatePanel.draw, context))
+    for last, onto in ((True, False), (False, True)):
+        s.use_last_render, s.estimate_onto_body = last, onto
+        calls = _draw(panels.EstimatePanel.draw, context)
+        props, ops = _check_calls(bpy, calls)
         assert ("image_path" in props) == (not last)
+        assert "estimate_onto_body" in props and ("estimate_body" in props) == onto
         assert ops == ["posesynth.estimate_image", "posesynth.import_estimate"]
+        assert all(vars(c[2])["onto_body"] == onto for c in calls if c[0] == "operator")
+    s.estimate_onto_body = False
     _, ops = _check_calls(bpy, _draw(panels.menu_import, context))
     assert ops == ["posesynth.import_estimate"]
     prefs = context.preferences.addons["posesynth"].preferences

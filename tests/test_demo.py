@@ -30,15 +30,84 @@ def test_demo_writes_sheet_and_consistent_projections(tmp_path: Path, capsys) ->
         assert sample["egocentric"]["camera"]["model"] == "kannala_brandt"
 
 
+def _untrained_fisheye_checkpoint(path: Path) -> Path:
+    """A real estimator-B checkpoint (ResNet-18, small lifting MLP) with untrained weights: it runs, it does not
+    estimate well; enough to drive the demo end to end."""
+    torch = pytest.importorskip("torch")
+    from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet
+    from pipeline.fisheye.train import TrainConfig, save_checkpoint
+
+    torch.manual_seed(0)
+    config = FisheyeConfig(backbone=18, hidden=64)
+    return save_checkpoint(path, FisheyePoseNet(config), TrainConfig(kind="full", model=config))
+
+
 @pytest.mark.bpy
-def test_demo_renders_and_checks_small_datasets(tmp_path: Path, capsys) -> None:
-    pytest.importorskip("bpy")
-    assert demo.main(["--out", str(tmp_path), "--frames", "2", "--num", "1"]) == 0
-    printed = capsys.readouterr().out
-    assert printed.count("consistent") == 2
+def test_demo_full_path(tmp_path: Path, capsys) -> None:
+    """Render, estimate (B with a throwaway checkpoint; A when its CLI and model exist, else a loud skip),
+    the .blend with every estimate, the estimates sheet and the summary."""
+    bpy = pytest.importorskip("bpy")
+    from datagen.contact_sheet import caption_height
+    from datagen.estimate_file import read_estimate
+    from datagen.geometry import invert_rigid
+    from datagen.mocap import load_target
+    from pipeline.models import default_checkpoint
+
+    out = tmp_path / "demo"
+    fisheye = _untrained_fisheye_checkpoint(tmp_path / "fe.pt")
+    selfocc = default_checkpoint("selfocc")
+    selfocc = selfocc if selfocc.exists() else tmp_path / "no_selfocc_model"
+    assert demo.main(["--out", str(out), "--frames", "2", "--num", "1", "--size", "64",
+                      "--fisheye-checkpoint", str(fisheye), "--selfocc-checkpoint", str(selfocc)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.count("consistent") == 2
     for preset in ("external_pinhole", "egocentric_fisheye"):
-        assert (tmp_path / preset / "labels" / "00000000.json").exists()
-        assert cv2.imread(str(tmp_path / f"{preset}_sheet.png")) is not None
+        assert (out / preset / "labels" / "00000000.json").exists()
+        assert cv2.imread(str(out / f"{preset}_sheet.png")) is not None
+    summary = json.loads((out / "demo_summary.json").read_text())
+    for key in ("blend", "estimates_sheet", "summary", "sheet"):
+        assert key in summary["outputs"] and summary["outputs"][key] in captured.out
+    a_ran = any(e["estimator"] == "selfocc" for e in summary["estimates"])
+    if not a_ran:  # no estimator A here: a loud warning, the rest still runs
+        assert "WARNING: estimator A selfocc" in captured.err
+    b = [e for e in summary["estimates"] if e["estimator"] == "fisheye"]
+    assert len(b) == 1 and b[0]["preset"] == "egocentric_fisheye" and "MPJPE B fisheye" in captured.out
+
+    # MPJPE, recomputed from the files: label joints mapped to the estimate's joint set
+    for e in summary["estimates"]:
+        if e["sample_id"] is None:
+            continue
+        est = read_estimate(e["estimate"])
+        label = json.loads((out / e["preset"] / "labels" / f"{e['sample_id']}.json").read_text())
+        names, gt = load_target("xr_egopose16" if e["estimator"] == "fisheye" else "humaneva15").apply(
+            np.asarray(label["joints_3d_cam"]), label["joint_names"])
+        gt = gt[[names.index(n) for n in est["joint_names"]]]
+        want = 1000 * np.linalg.norm(np.asarray(est["joints_3d_cam"]) - gt, axis=1).mean()
+        assert e["mpjpe_mm"] == pytest.approx(want, rel=1e-9)
+        assert e["world_to_camera"] == label["camera"]["world_to_camera"]
+
+    # the .blend: the clip's body with its action, one armature per estimate at the estimate's joints
+    bpy.ops.wm.open_mainfile(filepath=str(out / "demo.blend"))
+    animated = [o for o in bpy.data.objects if o.type == "ARMATURE" and o.animation_data and o.animation_data.action]
+    assert len(animated) == 1 and animated[0].get("posesynth_motion", "").endswith("02_01.bvh")
+    for e in summary["estimates"]:
+        est = read_estimate(e["estimate"])
+        arm = bpy.data.objects[e["armature"]]
+        assert arm.type == "ARMATURE" and arm.parent.type == "CAMERA"
+        mw = np.array(arm.matrix_world)
+        joints = np.array([mw[:3, :3] @ np.array(arm.data.bones[n].tail_local) + mw[:3, 3]
+                           for n in est["joint_names"]])
+        want = transform_points(invert_rigid(np.asarray(e["world_to_camera"])), np.asarray(est["joints_3d_cam"]))
+        assert float(np.abs(joints - want).max()) < 1e-3
+        if e["body"] is not None:
+            assert bpy.data.objects[e["body"]].get("posesynth_estimate_armature") == arm.name
+
+    # the estimates sheet: a row per (estimator, image kind), one tile per estimate
+    rows = [1] * (2 if a_ran else 0) + [1]  # A on the pinhole render, A on the photo; B on the fisheye render
+    assert sorted(summary["sheet_rows"]) == rows
+    sheet = cv2.imread(str(out / "estimates_sheet.png"))
+    cell_h = demo.TILE + caption_height(demo.TILE) + 14
+    assert sheet.shape == (len(rows) * cell_h, demo.TILE, 3)
 
 
 def test_demo_reports_a_missing_clip(tmp_path: Path, capsys) -> None:

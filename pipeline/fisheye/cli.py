@@ -111,9 +111,22 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _checkpoint(path: Path | None) -> Path:
+    """``--checkpoint``, or the shipped model (FileNotFoundError naming it when it is not there)."""
+    if path is not None:
+        return path
+    from pipeline.models import default_checkpoint
+
+    default = default_checkpoint("fisheye")
+    if not default.is_file():
+        raise FileNotFoundError(f"no --checkpoint given and the shipped model {default} does not exist")
+    return default
+
+
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``evaluate``."""
-    p.add_argument("--checkpoint", required=True, type=Path)
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help="checkpoint (default: the shipped model, pipeline.models.default_checkpoint('fisheye'))")
     p.add_argument("--data", required=True,
                    help=f"'{MOCAP}' (held-out mocap pairs; 2D ground truth as input) or a dataset folder")
     p.add_argument("--test-clips", nargs="*", default=None,
@@ -129,6 +142,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     """``evaluate``: MPJPE (mm, camera frame, no alignment) overall and per joint."""
     try:
+        args.checkpoint = _checkpoint(args.checkpoint)
         model, data = load_model(args.checkpoint, map_location=args.device)
         if args.data == MOCAP:
             held = HELD_OUT_CLIPS if args.test_clips is None else tuple(args.test_clips)
@@ -151,7 +165,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``estimate``."""
-    p.add_argument("--checkpoint", required=True, type=Path, help="a full-model checkpoint")
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help="a full-model checkpoint (default: the shipped model, "
+                        "pipeline.models.default_checkpoint('fisheye'))")
     p.add_argument("--image", required=True, type=Path)
     p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
     p.add_argument("--camera", type=Path, help="known camera of the image (a datagen.cameras spec JSON) to report "
@@ -168,7 +184,7 @@ def run_estimate(args: argparse.Namespace) -> int:
 
     try:
         camera = json.loads(args.camera.read_text()) if args.camera is not None else None
-        model, _ = load_model(args.checkpoint, kind="full", map_location=args.device)
+        model, _ = load_model(_checkpoint(args.checkpoint), kind="full", map_location=args.device)
         est = estimate_image(model, read_image(args.image), image=str(args.image.resolve()), camera=camera)
         write_estimate(args.out, est)  # validates (raises EstimateFileError, a ValueError) and adds parents
     except (CheckpointError, DatasetError, FileNotFoundError, ValueError, OSError) as exc:

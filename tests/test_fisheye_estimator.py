@@ -9,7 +9,6 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import torch
@@ -19,7 +18,7 @@ from datagen.cameras import KannalaBrandt, equidistant_focal, from_dict
 from datagen.estimate_file import validate_estimate
 from datagen.paths import data_dir
 from pipeline.fisheye.cli import main as cli_main
-from pipeline.fisheye.estimate import estimate_image
+from pipeline.fisheye.estimate import estimate_image, letterbox
 from pipeline.fisheye.losses import (
     LossWeights,
     heatmap_targets,
@@ -441,18 +440,44 @@ def test_estimate_image_maps_back_to_the_input_image(one_thread: None) -> None:
     cam = from_dict(est["camera"])  # a valid camera spec of the original image
     assert (cam.width, cam.height) == (512, 384)
     f0 = equidistant_focal(256, 190.0)
-    assert cam.fx == pytest.approx(2 * f0, rel=1e-5) and cam.fy == pytest.approx(1.5 * f0, rel=1e-5)
+    # letterboxed to 512 x 512 (64 black rows above and below), then halved: fx = fy = 2 f0
+    assert cam.fx == pytest.approx(2 * f0, rel=1e-5) and cam.fy == pytest.approx(2 * f0, rel=1e-5)
     assert (cam.cx, cam.cy) == pytest.approx((255.5, 191.5), abs=1e-3)
-    resized = cv2.resize(rgb, (256, 256), interpolation=cv2.INTER_AREA)
+    assert est["low_confidence"] is False and est["reason"] == ""
+    blank = estimate_image(model, np.full((100, 80, 3), 7, np.uint8))
+    assert blank["low_confidence"] is True and "blank" in blank["reason"]
+    picky = estimate_image(model, rgb, confidence_threshold=2.0)  # heatmap peaks are < 2: always low
+    assert picky["low_confidence"] is True and "threshold" in picky["reason"]
+    boxed, s, px, py = letterbox(rgb, (256, 256))
     with torch.no_grad():
-        out = model(torch.from_numpy(resized.transpose(2, 0, 1).copy()).float()[None] / 255)
-    uv = (out["joints_2d"][0].double() + 0.5) * torch.tensor([2.0, 1.5], dtype=torch.float64) - 0.5
-    assert np.allclose(est["joints_2d"], uv.numpy(), atol=1e-4)
-    # projecting with the returned camera = projecting with the network's calibration, then scaling
+        out = model(torch.from_numpy(boxed.transpose(2, 0, 1).copy()).float()[None] / 255)
+    back = torch.tensor([px, py], dtype=torch.float64)
+    uv = (out["joints_2d"][0].double() + 0.5) / s - 0.5 - back
+    assert (s, px, py) == (0.5, 0, 64) and np.allclose(est["joints_2d"], uv.numpy(), atol=1e-4)
+    # projecting with the returned camera = projecting with the network's calibration, then mapping back
     j3 = out["joints_3d"][0].double()
     net_uv = project_with_calib(j3[None], out["calib"].double())[0]
-    assert np.allclose(np.asarray(cam.project(j3.numpy())), ((net_uv + 0.5) * torch.tensor([2.0, 1.5]) - 0.5).numpy(),
-                       atol=1e-3)
+    assert np.allclose(np.asarray(cam.project(j3.numpy())), ((net_uv + 0.5) / s - 0.5 - back).numpy(), atol=1e-3)
+
+
+@pytest.mark.parametrize("shape", [(384, 512), (512, 300), (64, 64), (1024, 1280)])
+def test_letterbox_maps_pixels_exactly(shape: tuple[int, int]) -> None:
+    """A bright square's centroid lands where (u + pad + 0.5) s - 0.5 says, for wide, tall and square images."""
+    H, W = shape
+    u, v = 0.37 * W, 0.61 * H
+    rgb = np.zeros((H, W, 3), np.uint8)
+    r = max(4, W // 16)
+    x0, y0 = round(u) - r, round(v) - r
+    rgb[y0:y0 + 2 * r + 1, x0:x0 + 2 * r + 1] = 255
+    cu, cv = x0 + r, y0 + r  # exact centre of the square (pixel-centre convention)
+    out, s, px, py = letterbox(rgb, (128, 128))
+    assert out.shape == (128, 128, 3)
+    w = out[..., 0].astype(np.float64)
+    ys, xs = np.mgrid[0:128, 0:128]
+    centroid = np.array([(w * xs).sum() / w.sum(), (w * ys).sum() / w.sum()])
+    expected = (np.array([cu + px, cv + py]) + 0.5) * s - 0.5
+    assert centroid == pytest.approx(expected, abs=0.05)
+    assert s == pytest.approx(128 / max(W, H))
 
 
 @needs_data
@@ -471,3 +496,32 @@ def test_cli_train_evaluate_and_errors(tmp_path: Path, one_thread: None, capsys:
     assert cli_main(["train", *common, "--steps", "6", "--resume", str(ckpt), "--backbone", "18"]) == 2
     err = capsys.readouterr().err
     assert "missing.pt: checkpoint file not found" in err and "cannot resume: architecture differs" in err
+
+
+@needs_data
+def test_torchrun_data_parallel_keeps_ranks_in_sync(tmp_path: Path) -> None:
+    """Two Gloo processes under torchrun: identical weights on both ranks, the loss falls, one checkpoint."""
+    import json
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    script = Path(__file__).parent / "scripts" / "ddp_train.py"
+    env = dict(os.environ, OMP_NUM_THREADS="1", MASTER_ADDR="127.0.0.1")
+    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+                           "--master_addr", "127.0.0.1", "--master_port", str(port), str(script), str(tmp_path)],
+                          env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    w0 = torch.load(tmp_path / "rank0.pt", weights_only=True)
+    w1 = torch.load(tmp_path / "rank1.pt", weights_only=True)
+    params = [k for k in w0 if "running" not in k and "num_batches" not in k]
+    assert params and all(torch.equal(w0[k], w1[k]) for k in params)  # gradients were averaged
+    assert any(not torch.equal(w0[k], w1[k]) for k in w0 if "running_mean" in k)  # each rank saw its own rows
+    losses = json.loads((tmp_path / "rank0.json").read_text())
+    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
+    model, data = load_model(tmp_path / "ckpt.pt")
+    assert data.step == 40 and all(torch.equal(model.state_dict()[k], w0[k]) for k in params)

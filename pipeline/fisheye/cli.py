@@ -180,16 +180,19 @@ def run_estimate(args: argparse.Namespace) -> int:
     from datagen.dataset_io import DatasetError, read_image
     from datagen.estimate_file import write_estimate
 
-    from .estimate import estimate_image
+    from .estimate import confidence_threshold, estimate_image
 
     try:
         camera = json.loads(args.camera.read_text()) if args.camera is not None else None
-        model, _ = load_model(_checkpoint(args.checkpoint), kind="full", map_location=args.device)
-        est = estimate_image(model, read_image(args.image), image=str(args.image.resolve()), camera=camera)
+        model, data = load_model(_checkpoint(args.checkpoint), kind="full", map_location=args.device)
+        est = estimate_image(model, read_image(args.image), image=str(args.image.resolve()), camera=camera,
+                             confidence_threshold=confidence_threshold(data.meta))
         write_estimate(args.out, est)  # validates (raises EstimateFileError, a ValueError) and adds parents
     except (CheckpointError, DatasetError, FileNotFoundError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if est.get("low_confidence"):
+        print(f"warning: low-confidence estimate: {est['reason']}", file=sys.stderr)
     print(f"wrote {args.out}")
     return 0
 

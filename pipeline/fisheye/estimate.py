@@ -1,13 +1,22 @@
 """Run the full fisheye model on one image and build an estimate-file dict (DESIGN.md "Estimate file").
 
-    model, _ = load_model("runs/full.pt", kind="full")
-    est = estimate_image(model, read_image("ego.png"), image="ego.png")
+    model, data = load_model("models/fisheye/fisheye_r18.pt", kind="full")
+    est = estimate_image(model, read_image("ego.png"), image="ego.png",
+                         confidence_threshold=confidence_threshold(data.meta))
     atomic_write_json("ego.estimate.json", est)
 
-The image may have any size: it is resized to the network input (``config.image_size``) and the
-2D joints and predicted intrinsics are mapped back to the original pixels (a uniform scaling of
-pixel coordinates, exact for the Kannala-Brandt model: fx, fy and the principal point scale, the
-distortion does not). The 3D joints do not change with the resize.
+Images of any size: the image is **letterboxed** to a square (black bars added symmetrically on
+the shorter side; head-mounted fisheye frames already have black corners) and resized to the
+network input (``config.image_size``), so the lens keeps its aspect (fx = fy, as in training).
+The 2D joints and predicted intrinsics are mapped back to the original pixels exactly: a
+uniform scale ``s`` and an offset, ``u = (u_net + 0.5) / s - 0.5 - pad_x`` (the same for the
+principal point; fx, fy divide by ``s``; the distortion k1, k2 does not change under a uniform
+scaling of pixels). The 3D joints do not change.
+
+No person / unusable image: the network always outputs a pose, so the estimate carries
+``low_confidence`` (True when the mean heatmap peak is below ``confidence_threshold``, which
+the training recipe measures on its test renders and stores in the checkpoint JSON) and a
+``reason``.
 """
 
 from __future__ import annotations
@@ -23,9 +32,33 @@ from datagen.mocap import load_target
 from .model import FisheyePoseNet
 
 
+def confidence_threshold(meta: dict[str, Any] | None, default: float = 0.0) -> float:
+    """The low-confidence threshold stored in a checkpoint's JSON (``metrics.confidence_threshold``)."""
+    metrics = (meta or {}).get("metrics") or {}
+    value = metrics.get("confidence_threshold", default)
+    return float(value) if isinstance(value, (int, float)) else default
+
+
+def letterbox(rgb: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, float, int, int]:
+    """Pad ``rgb`` (H, W, 3) with black to the aspect of ``size`` (W0, H0), centred, then resize to it.
+
+    The padding is whole pixels (left/top get the smaller half). Returns ``(image, s, pad_x, pad_y)``
+    with network pixel = (pixel + pad + 0.5) * s - 0.5.
+    """
+    H, W = rgb.shape[:2]
+    W0, H0 = size
+    Wp, Hp = max(W, int(np.ceil(H * W0 / H0))), max(H, int(np.ceil(W * H0 / W0)))
+    pad_x, pad_y = (Wp - W) // 2, (Hp - H) // 2
+    padded = cv2.copyMakeBorder(rgb, pad_y, Hp - H - pad_y, pad_x, Wp - W - pad_x, cv2.BORDER_CONSTANT, value=0)
+    s = W0 / Wp
+    if (Wp, Hp) != (W0, H0):
+        padded = cv2.resize(padded, (W0, H0), interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+    return padded, s, pad_x, pad_y
+
+
 @torch.no_grad()
 def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = None,
-                   camera: dict[str, Any] | None = None) -> dict[str, Any]:
+                   camera: dict[str, Any] | None = None, confidence_threshold: float = 0.0) -> dict[str, Any]:
     """The estimate dict for an (H, W, 3) uint8 RGB image (``datagen.estimate_file`` format).
 
     Keys: ``estimator`` ("fisheye"), ``image`` (as given: absolute, or relative to the estimate
@@ -33,40 +66,46 @@ def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = N
     OpenCV convention), ``joints_3d_cam`` (J x 3 metres, OpenCV camera frame), ``camera`` and
     ``scores`` (J heatmap maxima in [0, 1]), plus ``predicted_camera``: the network's lens as a
     ``datagen.cameras.from_dict`` spec of the given image (kannala_brandt, fx, fy, cx, cy,
-    k = [k1, k2, 0, 0], width, height, fov_deg). ``camera`` is that prediction, or the ``camera``
-    argument (a known calibration of the input image, e.g. the add-on's ``--camera``) when given;
-    the 3D joints are the network's either way (paper B uses its calibration only in training).
+    k = [k1, k2, 0, 0], width, height, fov_deg), ``low_confidence`` and ``reason``. ``camera`` is
+    that prediction, or the ``camera`` argument (a known calibration of the input image, e.g. the
+    add-on's ``--camera``) when given; the 3D joints are the network's either way (paper B uses
+    its calibration only in training).
     """
     if not isinstance(model, FisheyePoseNet):
         raise TypeError(f"estimate_image needs the full model (FisheyePoseNet), got {type(model).__name__}")
     rgb = np.asarray(rgb)
-    if rgb.ndim != 3 or rgb.shape[2] != 3:
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
         raise ValueError(f"estimate_image: expected an (H, W, 3) RGB image, got shape {rgb.shape}")
     H, W = rgb.shape[:2]
-    W0, H0 = model.config.image_size
-    if (W, H) != (W0, H0):
-        shrink = W > W0 or H > H0
-        rgb = cv2.resize(rgb, (W0, H0), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    scale = 1.0 / 255.0 if rgb.dtype == np.uint8 else 1.0
-    x = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().mul_(scale)[None]
+    if camera is not None:
+        camera = dict(camera)
+        if (camera.get("width"), camera.get("height")) != (W, H):
+            raise ValueError(f"estimate_image: the given camera is {camera.get('width')}x{camera.get('height')}, "
+                             f"the image {W}x{H}")
+    net_rgb, s, pad_x, pad_y = letterbox(rgb, model.config.image_size)
+    scale = 1.0 / 255.0 if net_rgb.dtype == np.uint8 else 1.0
+    x = torch.from_numpy(np.ascontiguousarray(net_rgb.transpose(2, 0, 1))).float().mul_(scale)[None]
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
     out = model(x.to(device))
     if was_training:
         model.train()
-    sx, sy = W / W0, H / H0
-    uv = out["joints_2d"][0].double().cpu()
-    uv = (uv + 0.5) * torch.tensor([sx, sy], dtype=torch.float64) - 0.5
+    pad = torch.tensor([pad_x, pad_y], dtype=torch.float64)
+    uv = (out["joints_2d"][0].double().cpu() + 0.5) / s - 0.5 - pad
     f, cx, cy, k1, k2 = out["calib"][0].double().cpu().tolist()
-    predicted = {"model": "kannala_brandt", "fx": f * sx, "fy": f * sy, "cx": (cx + 0.5) * sx - 0.5,
-                 "cy": (cy + 0.5) * sy - 0.5, "k": [k1, k2, 0.0, 0.0], "width": int(W), "height": int(H),
+    predicted = {"model": "kannala_brandt", "fx": f / s, "fy": f / s, "cx": (cx + 0.5) / s - 0.5 - pad_x,
+                 "cy": (cy + 0.5) / s - 0.5 - pad_y, "k": [k1, k2, 0.0, 0.0], "width": int(W), "height": int(H),
                  "fov_deg": float(model.config.fov_deg)}
-    if camera is not None:
-        camera = dict(camera)
-        if (camera.get("width"), camera.get("height")) != (W, H):
-            raise ValueError(f"estimate_image: the given camera is {camera.get('width')}x{camera.get('height')}, "
-                             f"the image {W}x{H}")
+    scores = out["confidence"][0].double().cpu()
+    mean_score = float(scores.mean())
+    low = bool(mean_score < confidence_threshold) or float(rgb.std()) < 1.0
+    reason = ""
+    if float(rgb.std()) < 1.0:
+        reason = "the image is blank (constant colour)"
+    elif low:
+        reason = (f"mean heatmap peak {mean_score:.3f} is below the model's threshold {confidence_threshold:.3f} "
+                  "(no person, or one the network was not trained for)")
     return {
         "estimator": "fisheye",
         "image": image,
@@ -74,9 +113,11 @@ def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = N
         "joints_2d": uv.tolist(),
         "joints_3d_cam": out["joints_3d"][0].double().cpu().tolist(),
         "camera": camera if camera is not None else predicted,
-        "scores": out["confidence"][0].double().cpu().tolist(),
+        "scores": scores.tolist(),
         "predicted_camera": predicted,
+        "low_confidence": low,
+        "reason": reason,
     }
 
 
-__all__ = ["estimate_image"]
+__all__ = ["confidence_threshold", "estimate_image", "letterbox"]

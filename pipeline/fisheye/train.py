@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -128,6 +129,48 @@ class TrainConfig:
         if "loss" in values:
             values["loss"] = LossWeights.from_dict(values["loss"])
         return cls(**values)
+
+
+# --------------------------------------------------------------------------- data parallel (torchrun)
+
+
+def world_size() -> int:
+    """Number of data-parallel processes: ``WORLD_SIZE`` as set by ``torchrun`` (1 without it)."""
+    return max(1, int(os.environ.get("WORLD_SIZE", "1")))
+
+
+def _init_distributed(device: torch.device) -> tuple[int, int, torch.device]:
+    """Join the ``torchrun`` process group (NCCL on GPUs, Gloo on CPUs); returns (rank, world, device)."""
+    world = world_size()
+    if world == 1:
+        return 0, 1, device
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    rank = dist.get_rank()
+    if device.type == "cuda":
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(device)
+    return rank, world, device
+
+
+def _average_gradients(model: nn.Module, world: int) -> None:
+    """All-reduce every gradient and divide by the world size (what DistributedDataParallel does)."""
+    import torch.distributed as dist
+
+    for p in model.parameters():
+        if p.grad is not None:
+            dist.all_reduce(p.grad)
+            p.grad.div_(world)
+
+
+def _rank_slice(batch: Batch, rank: int, world: int) -> Batch:
+    """Rank ``rank``'s share of a global batch: rows rank, rank + world, ..."""
+    n = len(batch["joints_2d"])
+    if n < world:
+        raise ValueError(f"data parallel: a batch of {n} cannot be split over {world} processes")
+    return subset_batch(batch, list(range(rank, n, world)))
 
 
 # --------------------------------------------------------------------------- batches
@@ -273,8 +316,12 @@ def forward_batch(model: nn.Module, batch: Batch, input_noise_px: float = 0.0,
 
 
 def train_step(model: nn.Module, optimizer: torch.optim.Optimizer, batch: Batch, config: TrainConfig,
-               step: int = 0) -> dict[str, float]:
-    """One optimisation step; returns the loss parts (unweighted) and ``total`` as floats."""
+               step: int = 0, world: int = 1) -> dict[str, float]:
+    """One optimisation step; returns the loss parts (unweighted) and ``total`` as floats.
+
+    ``world > 1`` (under ``torchrun``): ``batch`` is this process's share and the gradients are
+    averaged over the processes before the update, so every process keeps identical weights.
+    """
     model.train()
     device = next(model.parameters()).device
     batch = _to(batch, device)
@@ -287,6 +334,8 @@ def train_step(model: nn.Module, optimizer: torch.optim.Optimizer, batch: Batch,
     loss, parts = total_loss(outputs, batch, config.loss, config.model.image_size, has_3d, calib_param)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
+    if world > 1:
+        _average_gradients(model, world)
     optimizer.step()
     if has_3d is not None:
         parts["frac_3d"] = float(torch.as_tensor(has_3d).float().mean())
@@ -332,8 +381,18 @@ def train(config: TrainConfig, batches: BatchSource, out: str | Path | None = No
         device: where to train.
         progress: show a tqdm bar.
         metrics: optional ``model -> dict`` stored in the final checkpoint's JSON (e.g. evaluate).
+
+    Under ``torchrun`` (``WORLD_SIZE`` > 1) every process runs this with the same arguments: the
+    same seed gives every process the same initial weights, each step's global batch is split
+    over the processes (rows ``rank::world``), gradients are averaged before each update, and only
+    rank 0 writes checkpoints and shows progress. Batch norm statistics stay per process (as with
+    ``DistributedDataParallel`` without SyncBatchNorm).
     """
     device = torch.device(device)
+    rank, world, device = _init_distributed(device)
+    if world > 1:
+        progress = progress and rank == 0
+        out = out if rank == 0 else None
     start = 0
     if resume is not None:
         data = read_checkpoint(resume)
@@ -390,7 +449,9 @@ def train(config: TrainConfig, batches: BatchSource, out: str | Path | None = No
             batch, first = first, None
         else:
             batch = batches(step) if iterator is None else next(iterator)
-        parts = train_step(model, optimizer, batch, config, step)
+        if world > 1:
+            batch = _rank_slice(batch, rank, world)
+        parts = train_step(model, optimizer, batch, config, step, world)
         parts["step"] = step
         history.append(parts)
         final_step = step + 1

@@ -1,0 +1,609 @@
+"""Estimator B's CPU-sized training recipe, the shipped checkpoint and its evaluation report.
+
+    python -m pipeline.fisheye.experiment --train out/ego_train --test out/ego_test \\
+        --work out/fisheye_work --checkpoint models/fisheye/fisheye_r18.pt --report docs/fisheye_report
+
+Every stage writes its result into ``--work`` and is skipped when rerun, so a killed run
+continues where it stopped (a stage that was interrupted restarts from its last checkpoint).
+
+Stages (the choices are explained in ``docs/fisheye_estimator.md``):
+
+1. **Lifting pre-training on mocap** (no images): :class:`~pipeline.fisheye.model.LiftingCalibrationNet`
+   on :class:`~pipeline.fisheye.mocap_pretrain.MocapPairs` (CMU clips other than the held-out
+   ones projected through random paper-B lenses and head mounts), once per ablation setting
+   (the setting's L_ac kind and weight, and its share of 3D labels).
+2. **Image branch**: the ResNet + deconvolution heatmap network trained on the rendered
+   training set with the heatmap loss only. With ``detach_2d`` (the CPU recipe) the 3D and
+   calibration losses never reach the image branch, so this one network serves every setting.
+3. **Heads**: per setting, the pre-trained lifting + calibration branch (and the image-feature
+   calibration term) fine-tuned on the image branch's 2D detections and pooled features of the
+   training renders, with the setting's losses (L_3D on the samples that keep their 3D label,
+   L_ac against the 2D ground truth for all).
+4. **Evaluation** on the held-out test renders (other clips, other body): MPJPE in mm in the
+   camera frame without alignment (paper B), overall, per motion category and per joint, for
+   each setting, plus the lifting fed with ground-truth 2D (what the 2D detector costs).
+5. **Export**: image branch + heads of the ``paper`` setting as one full-model checkpoint
+   (weights only, float16 storage, ``torch.load(weights_only=True)``), and the report
+   (``report.md``, ``results.csv``, ``per_joint.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import io
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from datagen.atomic import atomic_write, atomic_write_json
+from datagen.cameras import FisheyeSampler
+from datagen.mocap import load_target
+from datagen.paths import data_path
+
+from .losses import LossWeights, total_loss
+from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
+from .model import FisheyeConfig, FisheyePoseNet, lifting_inputs
+from .train import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_VERSION,
+    PooledBatches,
+    StepLoader,
+    TrainConfig,
+    has_3d_mask,
+    load_lifting_weights,
+    load_model,
+    read_checkpoint,
+    save_checkpoint,
+    subset_batch,
+    train,
+)
+
+#: The paper's figures (modified xR-EgoPose with random distortion, ResNet-50, full data).
+PAPER_MPJPE_MM = {"paper": 67.7, "no_ac": 78.6}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """One row of the ablation: the auto-calibration loss and the share of 3D labels."""
+
+    name: str
+    description: str
+    lambda_ac: float = 50.0
+    ac_kind: str = "l1"
+    fraction_3d: float = 1.0
+    pretrain: str = "ac"
+
+    def loss(self, base: LossWeights) -> LossWeights:
+        """``base`` with this setting's L_ac weight and kind."""
+        return dataclasses.replace(base, lambda_ac=self.lambda_ac, ac_kind=self.ac_kind)
+
+
+#: The paper's three ablations around its default ("paper": L_ac as L1, all 3D labels). ``pretrain``
+#: names the mocap pre-training each starts from (:data:`PRETRAININGS`): mocap pairs always carry 3D,
+#: so the 80 % setting applies to the rendered images; the L2 setting switches L_ac's kind on images.
+SETTINGS: tuple[Setting, ...] = (
+    Setting("paper", "L_3D + L_ac (L1), all 3D labels (paper default)"),
+    Setting("no_ac", "without L_ac (L_3D only)", lambda_ac=0.0, pretrain="no_ac"),
+    Setting("ac_l2", "L_ac as L2 instead of L1", ac_kind="l2"),
+    Setting("frac80", "3D labels on 80 % of the samples, L_ac supervises the rest", fraction_3d=0.8),
+)
+
+#: Mocap pre-trainings: with L_ac (L1, paper weight) and without it (the calibration branch then
+#: learns nothing before the image stage, as in the paper's ablation).
+PRETRAININGS: dict[str, Setting] = {
+    "ac": Setting("ac", "mocap pre-training with L_3D + L_ac (L1)"),
+    "no_ac": Setting("no_ac", "mocap pre-training with L_3D only", lambda_ac=0.0),
+}
+
+
+@dataclasses.dataclass
+class Recipe:
+    """The sizes of one run (defaults: the CPU-sized recipe of the shipped checkpoint).
+
+    Image size 128 x 128 (heatmaps 32 x 32, Gaussians of sigma 1 cell in a 7-cell window: the
+    paper's sigma 2 / 13 cells at 64 x 64, scaled with the resolution), ResNet-18, 128 deconvolution
+    channels; lifting MLP as the paper (1024 units, 2 residual blocks). The paper-sized recipe for
+    a GPU: ``--image-size 256 --backbone 50 --deconv-channels 256 --sigma 2 --window 13`` and
+    larger step counts (README).
+    """
+
+    image_size: int = 128
+    backbone: int = 18
+    deconv_channels: int = 128
+    hidden: int = 1024
+    sigma: float = 1.0
+    window: int = 7
+    pretrain_steps: int = 2500
+    pretrain_batch: int = 64
+    image_steps: int = 450
+    image_batch: int = 16
+    image_lr: float = 1e-3
+    head_steps: int = 1500
+    head_batch: int = 64
+    head_lr: float = 2e-4
+    head_noise_px: float = 1.0
+    seed: int = 0
+
+    def model_config(self) -> FisheyeConfig:
+        """The architecture (``detach_2d``: losses other than the heatmap one stop at the image branch)."""
+        sampler = FisheyeSampler(self.image_size, self.image_size)
+        return FisheyeConfig.from_sampler(sampler, backbone=self.backbone,
+                                          deconv_channels=self.deconv_channels, hidden=self.hidden, detach_2d=True)
+
+    def base_loss(self) -> LossWeights:
+        """Paper lambdas with the heatmap Gaussian scaled to the heatmap resolution."""
+        return LossWeights(sigma=self.sigma, window=self.window)
+
+
+# --------------------------------------------------------------------------- data
+
+
+def _scale_pixels(uv: torch.Tensor, s: float) -> torch.Tensor:
+    """Pixel coordinates (OpenCV convention) of an image resized by ``s``: (u + 0.5) s - 0.5."""
+    return (uv + 0.5) * s - 0.5
+
+
+def load_pool(root: str | Path, size: int, progress: bool = True) -> dict[str, Any]:
+    """A whole dataset as one batch dict, images resized to ``size`` x ``size`` (2D and intrinsics scaled).
+
+    Joints are xR-EgoPose 16; ``category`` is the CMU index description of the sample's clip.
+    """
+    from pipeline.data import PoseDataset
+
+    ds = PoseDataset(root, joint_set="xr_egopose16", load_images=True, load_mask=True)
+    if len(ds) == 0:
+        raise ValueError(f"{root}: the dataset has no samples")
+    categories = clip_categories()
+    rows = []
+    for i in tqdm(range(len(ds)), desc=f"load {Path(root).name}", disable=not progress, dynamic_ncols=True):
+        s = ds[i]
+        W, H = (int(v) for v in s["image_size"])
+        if W != H:
+            raise ValueError(f"{root}: sample {s['id']} is {W}x{H}; the recipe needs square images")
+        k = size / W
+        rgb = (s["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+        rgb = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR)
+        mask = cv2.resize((s["mask"].numpy() > 0).astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST)
+        intr = s["intrinsics"].clone()
+        intr[0:2] *= k
+        intr[2:4] = _scale_pixels(intr[2:4], k)
+        cid = clip_id(s["clip"]) if s["clip"] else ""
+        rows.append({"id": s["id"], "image": torch.from_numpy(rgb).permute(2, 0, 1).float() / 255.0,
+                     "joints_2d": _scale_pixels(s["joints_2d"], k), "joints_3d_cam": s["joints_3d_cam"],
+                     "visibility": s["visibility"], "intrinsics": intr,
+                     "image_size": torch.tensor([size, size]), "clip": cid,
+                     "person_mask": torch.from_numpy(mask.astype(bool)),
+                     "category": f"{cid} ({categories[cid]})" if cid in categories else (cid or "unknown")})
+    out: dict[str, Any] = {}
+    for key in rows[0]:
+        vals = [r[key] for r in rows]
+        out[key] = torch.stack(vals) if isinstance(vals[0], torch.Tensor) else vals
+    return out
+
+
+def clip_categories() -> dict[str, str]:
+    """CMU take id -> description from the CMU index shipped with the data ("walk", "run", ...)."""
+    path = data_path("mocap/cmu-mocap-index.csv")
+    out: dict[str, str] = {}
+    if not path.is_file():
+        return out
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for row in csv.reader(fh):
+            if len(row) >= 2 and row[0][:1].isdigit() and "_" in row[0]:
+                out[row[0].strip()] = row[1].strip()
+    return out
+
+
+# --------------------------------------------------------------------------- stages
+
+
+def pretrain_lifting(setting: Setting, recipe: Recipe, work: Path, progress: bool = True) -> Path:
+    """Stage 1 for one setting: the lifting + calibration branch on mocap pairs (resumable)."""
+    out = work / f"lift_{setting.name}.pt"
+    cfg = TrainConfig(kind="lifting", model=recipe.model_config(), loss=setting.loss(recipe.base_loss()),
+                      lr=5e-4, batch_size=recipe.pretrain_batch, steps=recipe.pretrain_steps,
+                      fraction_3d=setting.fraction_3d, input_noise_px=recipe.image_size / 256.0,
+                      seed=recipe.seed, save_every=500)
+    resume = None
+    if out.is_file():
+        done = read_checkpoint(out)
+        if done.step >= cfg.steps:
+            return out
+        resume = out
+    pairs = MocapPairs("train", length=cfg.steps * cfg.batch_size, seed=recipe.seed,
+                       sampler=FisheyeSampler(recipe.image_size, recipe.image_size))
+    train(cfg, StepLoader(pairs, cfg.batch_size, num_workers=0), out=out, resume=resume, progress=progress)
+    return out
+
+
+def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progress: bool = True) -> Path:
+    """Stage 2: the heatmap network on the training renders (heatmap loss only; resumable)."""
+    out = work / "image_branch.pt"
+    loss = dataclasses.replace(recipe.base_loss(), lambda_3d=0.0, lambda_ac=0.0)
+    cfg = TrainConfig(kind="full", model=recipe.model_config(), loss=loss, lr=recipe.image_lr,
+                      batch_size=recipe.image_batch, steps=recipe.image_steps, seed=recipe.seed, save_every=250)
+    resume = None
+    if out.is_file():
+        if read_checkpoint(out).step >= cfg.steps:
+            return out
+        resume = out
+    batches = PooledBatches({k: v for k, v in pool.items() if k not in ("category", "person_mask")}, cfg.batch_size,
+                            seed=recipe.seed)
+    train(cfg, _augmented(batches), out=out, resume=resume, progress=progress)
+    return out
+
+
+def _augmented(batches: PooledBatches) -> Any:
+    """Photometric augmentation (brightness, contrast, colour balance per image; geometry untouched)."""
+
+    def get(step: int) -> dict[str, Any]:
+        b = dict(batches(step))
+        g = torch.Generator().manual_seed(10_007 * step + 17)
+        n = b["image"].shape[0]
+        gain = 1.0 + 0.25 * (torch.rand(n, 1, 1, 1, generator=g) * 2 - 1)
+        colour = 1.0 + 0.08 * (torch.rand(n, 3, 1, 1, generator=g) * 2 - 1)
+        bias = 0.06 * (torch.rand(n, 1, 1, 1, generator=g) * 2 - 1)
+        b["image"] = (b["image"] * gain * colour + bias).clamp(0.0, 1.0)
+        return b
+
+    return get
+
+
+@torch.no_grad()
+def image_features(model: FisheyePoseNet, pool: dict[str, Any], batch_size: int = 32) -> dict[str, torch.Tensor]:
+    """Image-branch outputs on a pool: ``joints_2d`` (pixels), ``xy`` (normalised), ``conf``, ``feats`` (pooled)."""
+    model.eval()
+    outs: dict[str, list[torch.Tensor]] = {"joints_2d": [], "xy": [], "conf": [], "feats": []}
+    for i in range(0, len(pool["image"]), batch_size):
+        x = pool["image"][i:i + batch_size]
+        feats = model.backbone((x - model.mean) / model.std)
+        out = model(x)
+        outs["joints_2d"].append(out["joints_2d"])
+        outs["xy"].append(out["joints_2d_norm"])
+        outs["conf"].append(out["confidence"])
+        outs["feats"].append(feats.mean(dim=(2, 3)))
+    return {k: torch.cat(v) for k, v in outs.items()}
+
+
+def heads_forward(model: FisheyePoseNet, xy: torch.Tensor, conf: torch.Tensor,
+                  feats: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The lifting + calibration part of ``model`` on cached image-branch outputs (as in its forward)."""
+    extra = None if model.image_calib is None else model.image_calib(feats)
+    return model.lifting(xy, conf, calib_extra=extra)
+
+
+def train_heads(setting: Setting, recipe: Recipe, image_ckpt: Path, lift_ckpt: Path, pool: dict[str, Any],
+                cache: dict[str, torch.Tensor], work: Path, progress: bool = True) -> Path:
+    """Stage 3 for one setting: fine-tune the heads on the image branch's detections (skipped when done)."""
+    out = work / f"full_{setting.name}.pt"
+    cfg = TrainConfig(kind="full", model=recipe.model_config(), loss=setting.loss(recipe.base_loss()),
+                      lr=recipe.head_lr, batch_size=recipe.head_batch, steps=recipe.head_steps,
+                      fraction_3d=setting.fraction_3d, seed=recipe.seed)
+    if out.is_file() and read_checkpoint(out).step >= cfg.steps:
+        return out
+    model, _ = load_model(image_ckpt, kind="full", expect=cfg.model)
+    load_lifting_weights(model, lift_ckpt)
+    torch.manual_seed(recipe.seed)
+    params = list(model.lifting.parameters()) + (list(model.image_calib.parameters()) if model.image_calib else [])
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    n = len(pool["id"])
+    has_3d = has_3d_mask(pool["id"], setting.fraction_3d, recipe.seed)
+    model.eval()
+    model.lifting.train()
+    if model.image_calib is not None:
+        model.image_calib.train()
+    rng = np.random.default_rng(recipe.seed)
+    gen = torch.Generator().manual_seed(recipe.seed)
+    bar = tqdm(range(cfg.steps), desc=f"heads {setting.name}", disable=not progress, dynamic_ncols=True)
+    for _step in bar:
+        idx = torch.from_numpy(rng.choice(n, size=min(cfg.batch_size, n), replace=False))
+        uv = cache["joints_2d"][idx] + recipe.head_noise_px * torch.randn(len(idx), cache["xy"].shape[1], 2,
+                                                                          generator=gen)
+        xy, _ = lifting_inputs(uv, pool["visibility"][idx], cfg.model.image_size)
+        outputs = heads_forward(model, xy, cache["conf"][idx], cache["feats"][idx])
+        batch = subset_batch({k: pool[k] for k in ("joints_2d", "joints_3d_cam", "visibility", "intrinsics")}, idx)
+        loss, parts = total_loss(outputs, batch, cfg.loss, cfg.model.image_size, has_3d[idx],
+                                 model.lifting.calib_param)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        bar.set_postfix(loss=f"{parts['total']:.4g}", refresh=False)
+    bar.close()
+    model.eval()
+    save_checkpoint(out, model, cfg, None, cfg.steps)
+    return out
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+@torch.no_grad()
+def evaluate_heads(model: FisheyePoseNet, pool: dict[str, Any], cache: dict[str, torch.Tensor],
+                   ground_truth_2d: bool = False) -> dict[str, Any]:
+    """MPJPE (mm, camera frame, no alignment) of ``model``'s heads on a pool: overall, per category and per joint.
+
+    ``ground_truth_2d``: feed the labelled 2D joints (visibility as confidence) instead of the
+    image branch's detections (the lifting's error without the detector's).
+    """
+    model.eval()
+    if ground_truth_2d:
+        xy, conf = lifting_inputs(pool["joints_2d"], pool["visibility"], model.config.image_size)
+    else:
+        xy, conf = cache["xy"], cache["conf"]
+    out = heads_forward(model, xy, conf, cache["feats"])
+    err = (out["joints_3d"] - pool["joints_3d_cam"]).norm(dim=-1) * 1000.0  # (N, J) mm
+    names = list(load_target(model.config.joint_set).joint_names)
+    cats = sorted(set(pool["category"]))
+    per_cat = {c: float(err[[i for i, x in enumerate(pool["category"]) if x == c]].mean()) for c in cats}
+    calib_err = (out["calib"] - pool["intrinsics"][:, [0, 2, 3, 4, 5]]).abs().mean(dim=0).tolist()
+    return {"mpjpe_mm": float(err.mean()), "per_category_mm": per_cat,
+            "per_joint_mm": {n: float(v) for n, v in zip(names, err.mean(dim=0).tolist(), strict=True)},
+            "calib_abs_error": dict(zip(("f", "cx", "cy", "k1", "k2"), calib_err, strict=True)),
+            "samples": int(err.shape[0])}
+
+
+def without_person(pool: dict[str, Any]) -> torch.Tensor:
+    """The pool's images with the person removed (mask dilated 3 px, OpenCV Telea inpainting): no-person inputs."""
+    out = []
+    for img, m in zip(pool["image"], pool["person_mask"], strict=True):
+        rgb = (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        hole = cv2.dilate(m.numpy().astype(np.uint8), np.ones((7, 7), np.uint8))
+        filled = cv2.inpaint(rgb, hole, 5, cv2.INPAINT_TELEA)
+        out.append(torch.from_numpy(filled).permute(2, 0, 1).float() / 255.0)
+    return torch.stack(out)
+
+
+def confidence_threshold_from(person: torch.Tensor, empty: torch.Tensor) -> dict[str, float]:
+    """Low-confidence threshold on the mean heatmap peak: halfway between the 5th percentile with a
+    person and the 95th percentile without one (a Bayes-style split when they overlap)."""
+    p5 = float(torch.quantile(person, 0.05))
+    e95 = float(torch.quantile(empty, 0.95))
+    return {"confidence_threshold": 0.5 * (p5 + e95), "person_p05": p5, "no_person_p95": e95,
+            "person_median": float(person.median()), "no_person_median": float(empty.median()),
+            "no_person_flagged": float((empty < 0.5 * (p5 + e95)).float().mean()),
+            "person_flagged": float((person < 0.5 * (p5 + e95)).float().mean())}
+
+
+def detection_error_px(pool: dict[str, Any], cache: dict[str, torch.Tensor]) -> float:
+    """Mean 2D error (pixels of the network input) of the image branch over joints inside the image."""
+    vis = pool["visibility"] > 0
+    d = (cache["joints_2d"] - pool["joints_2d"]).norm(dim=-1)
+    return float(d[vis].mean())
+
+
+# --------------------------------------------------------------------------- export and report
+
+
+def export_checkpoint(src: Path, dst: Path, metrics: dict[str, Any]) -> Path:
+    """Copy a full-model checkpoint without optimizer/RNG state, floating weights stored as float16.
+
+    Loading (:func:`~pipeline.fisheye.train.load_model`) copies them into the float32 model.
+    """
+    data = read_checkpoint(src)
+    state = {k: (v.half() if v.is_floating_point() and v.numel() > 64 else v) for k, v in data.model_state.items()}
+    blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "kind": data.kind,
+            "config": data.config.to_dict(), "step": data.step, "model": state}
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(dst, lambda tmp: torch.save(blob, tmp))
+    meta = dict(data.meta)
+    meta.update({"weights": dst.name, "metrics": metrics, "storage": "float16 weights (loaded into float32)"})
+    atomic_write_json(dst.with_suffix(".json"), meta)
+    return dst
+
+
+def per_joint_plot(rows: dict[str, dict[str, float]], path: Path, title: str) -> Path:
+    """Grouped horizontal bars of per-joint MPJPE (mm), one colour per setting, drawn with OpenCV."""
+    names = list(next(iter(rows.values())).keys())
+    colours = [(200, 120, 40), (60, 60, 220), (60, 170, 60), (0, 160, 230), (150, 80, 160)]
+    vmax = max(max(r.values()) for r in rows.values())
+    vmax = float(np.ceil(vmax / 50.0) * 50.0)
+    left, top, bar_h, gap = 150, 60, 7, 10
+    group_h = bar_h * len(rows) + gap
+    W, H = 900, top + group_h * len(names) + 80
+    img = np.full((H, W, 3), 255, np.uint8)
+    plot_w = W - left - 40
+    cv2.putText(img, title, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    for t in np.linspace(0, vmax, 6):
+        x = left + int(plot_w * t / vmax)
+        cv2.line(img, (x, top - 5), (x, top + group_h * len(names)), (220, 220, 220), 1)
+        cv2.putText(img, f"{t:.0f}", (x - 12, top + group_h * len(names) + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "MPJPE (mm, camera frame, no alignment)", (left, top + group_h * len(names) + 40),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    for j, name in enumerate(names):
+        y0 = top + j * group_h
+        cv2.putText(img, name, (10, y0 + bar_h * len(rows) // 2 + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+        for s, vals in enumerate(rows.values()):
+            x1 = left + int(plot_w * vals[name] / vmax)
+            cv2.rectangle(img, (left, y0 + s * bar_h), (x1, y0 + (s + 1) * bar_h - 1), colours[s % len(colours)], -1)
+    for s, label in enumerate(rows):
+        x = left + 10 + s * 180
+        cv2.rectangle(img, (x, 35), (x + 12, 47), colours[s % len(colours)], -1)
+        cv2.putText(img, label, (x + 16, 46), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise OSError(f"{path}: PNG encoding failed")
+    atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.tobytes()))
+    return path
+
+
+def write_report(report: Path, results: dict[str, Any]) -> None:
+    """``report.md``, ``results.csv`` and ``per_joint.png`` from the results dict."""
+    report.mkdir(parents=True, exist_ok=True)
+    cats = sorted(next(iter(results["settings"].values()))["detected"]["per_category_mm"])
+    lines = [
+        "# Estimator B (paper B) on PoseSynth: evaluation report",
+        "",
+        "Generated by `python -m pipeline.fisheye.experiment` (command below); numbers are MPJPE in mm in the "
+        "camera frame without any alignment, as in paper B.",
+        "",
+        f"* Training renders: `{results['train_data']}` ({results['train_samples']} samples, mannequin body, "
+        "every shared CMU clip except the held-out ones).",
+        f"* Test renders: `{results['test_data']}` ({results['test_samples']} samples, **MakeHuman body** never "
+        f"seen in training, **held-out clips** {', '.join(HELD_OUT_CLIPS)} never seen in any stage).",
+        f"* Recipe (CPU-sized): {results['recipe_text']}.",
+        f"* Image branch 2D error on the test renders: {results['detect_px_test']:.2f} px of the "
+        f"{results['recipe']['image_size']} px input (training renders: {results['detect_px_train']:.2f} px).",
+        f"* Wall time of this run on this machine: {results['seconds']:.0f} s (stages skipped on a rerun "
+        "are not counted again).",
+        "",
+        "## MPJPE side by side with paper B",
+        "",
+        "| setting | ours, detected 2D (mm) | ours, ground-truth 2D into the lifting (mm) | paper B (mm) |",
+        "|---|---:|---:|---:|",
+    ]
+    for name, r in results["settings"].items():
+        paper = PAPER_MPJPE_MM.get(name)
+        lines.append(f"| {r['description']} | {r['detected']['mpjpe_mm']:.1f} | {r['gt2d']['mpjpe_mm']:.1f} | "
+                     f"{f'{paper:.1f}' if paper else 'n/a'} |")
+    lines += ["", "## Per motion category (detected 2D)", "",
+              "| setting | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
+    for name, r in results["settings"].items():
+        lines.append(f"| {name} | " + " | ".join(f"{r['detected']['per_category_mm'][c]:.1f}" for c in cats) + " |")
+    lines += ["", "## Calibration error of the shipped model (mean absolute, test renders, "
+              f"pixels of the {results['recipe']['image_size']} px input)", ""]
+    ce = results["settings"]["paper"]["detected"]["calib_abs_error"]
+    lines += ["| f (px) | cx (px) | cy (px) | k1 | k2 |", "|---:|---:|---:|---:|---:|",
+              f"| {ce['f']:.2f} | {ce['cx']:.2f} | {ce['cy']:.2f} | {ce['k1']:.4f} | {ce['k2']:.4f} |", "",
+              "## No person: the low-confidence flag", "",
+              "The same test renders with the person removed (mask dilated, OpenCV inpainting) give the no-person "
+              "distribution of the mean heatmap peak; the threshold stored in the checkpoint sits halfway between "
+              "the 5th percentile with a person and the 95th without.", "",
+              "| with person, median | with person, 5th pct | no person, median | no person, 95th pct | threshold | "
+              "no-person images flagged | person images flagged |", "|---:|---:|---:|---:|---:|---:|---:|",
+              "| {person_median:.3f} | {person_p05:.3f} | {no_person_median:.3f} | {no_person_p95:.3f} | "
+              "{confidence_threshold:.3f} | {no_person_flagged:.0%} | {person_flagged:.0%} |".format(
+                  **results["confidence"]), "",
+              "## Per joint", "", "![per-joint MPJPE](per_joint.png)", "",
+              "## What limits it", "", results["limits"], "", "## Reproduce", "", "```", results["command"], "```",
+              ""]
+    atomic_write(report / "report.md", lambda tmp: Path(tmp).write_text("\n".join(lines), encoding="utf-8"))
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["setting", "input_2d", "metric", "key", "value_mm"])
+    for name, r in results["settings"].items():
+        for inp in ("detected", "gt2d"):
+            m = r[inp]
+            w.writerow([name, inp, "mpjpe", "all", f"{m['mpjpe_mm']:.3f}"])
+            for c, v in m["per_category_mm"].items():
+                w.writerow([name, inp, "mpjpe_category", c, f"{v:.3f}"])
+            for j, v in m["per_joint_mm"].items():
+                w.writerow([name, inp, "mpjpe_joint", j, f"{v:.3f}"])
+    atomic_write(report / "results.csv", lambda tmp: Path(tmp).write_text(buf.getvalue(), encoding="utf-8"))
+    per_joint_plot({name: r["detected"]["per_joint_mm"] for name, r in results["settings"].items()},
+                   report / "per_joint.png", "Estimator B per-joint MPJPE on the held-out test renders (detected 2D)")
+
+
+LIMITS = (
+    "Paper B trains a ResNet-50 at 256 x 256 on the modified xR-EgoPose (about 380k images of many bodies "
+    "and scenes) with an ImageNet-initialised backbone on a GPU. This checkpoint was trained on one 2-core "
+    "CPU: a ResNet-18 from scratch (no pre-trained weights can be downloaded here) at 128 x 128 on a few "
+    "hundred renders of one body, so the image branch's 2D detections dominate the error (compare the "
+    "ground-truth-2D column, which isolates the lifting, itself pre-trained on mocap only). The test set is "
+    "small (tens of images of three held-out clips on an unseen body), so differences of a few mm between "
+    "settings are within its noise; the paper's ablation gap (78.6 vs 67.7 mm) is measured on a far larger "
+    "test set."
+)
+
+
+def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: Path, recipe: Recipe,
+        settings: Sequence[Setting] = SETTINGS, progress: bool = True, only_pretrain: bool = False) -> dict[str, Any]:
+    """All stages (each skipped when its output exists); returns the results dict written to the report.
+
+    ``only_pretrain``: stop after the mocap pre-trainings (they need no renders, so they can run
+    while the datasets are still being rendered).
+    """
+    t0 = time.perf_counter()
+    work.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(work / "recipe.json", dataclasses.asdict(recipe))
+    lifts = {name: pretrain_lifting(PRETRAININGS[name], recipe, work, progress)
+             for name in sorted({s.pretrain for s in settings})}
+    if only_pretrain:
+        return {"pretrained": {k: str(v) for k, v in lifts.items()}}
+    train_pool = load_pool(train_dir, recipe.image_size, progress)
+    test_pool = load_pool(test_dir, recipe.image_size, progress)
+    image_ckpt = train_image_branch(train_pool, recipe, work, progress)
+    image_model, _ = load_model(image_ckpt, kind="full")
+    cache_train = image_features(image_model, train_pool)
+    cache_test = image_features(image_model, test_pool)
+    results: dict[str, Any] = {"settings": {}}
+    for s in settings:
+        full = train_heads(s, recipe, image_ckpt, lifts[s.pretrain], train_pool, cache_train, work, progress)
+        model, _ = load_model(full, kind="full")
+        results["settings"][s.name] = {
+            "description": s.description, "checkpoint": str(full),
+            "detected": evaluate_heads(model, test_pool, cache_test),
+            "gt2d": evaluate_heads(model, test_pool, cache_test, ground_truth_2d=True),
+        }
+    r = recipe
+    results.update({
+        "train_data": str(train_dir), "test_data": str(test_dir), "train_samples": len(train_pool["id"]),
+        "test_samples": len(test_pool["id"]), "recipe": dataclasses.asdict(recipe),
+        "recipe_text": (f"ResNet-{r.backbone} from scratch, {r.image_size} x {r.image_size} input, "
+                        f"{r.deconv_channels}-channel deconvolutions, heatmap sigma {r.sigma:g} cells; lifting "
+                        f"pre-trained {r.pretrain_steps} steps x {r.pretrain_batch} mocap pairs; image branch "
+                        f"{r.image_steps} steps x {r.image_batch} renders (lr {r.image_lr:g}); heads "
+                        f"{r.head_steps} steps x {r.head_batch} (lr {r.head_lr:g})"),
+        "detect_px_train": detection_error_px(train_pool, cache_train),
+        "detect_px_test": detection_error_px(test_pool, cache_test),
+        "seconds": time.perf_counter() - t0, "limits": LIMITS,
+        "command": (f"python -m pipeline.fisheye.experiment --train {train_dir} --test {test_dir} --work {work} "
+                    f"--checkpoint {checkpoint} --report {report}"),
+    })
+    empty = image_features(image_model, {"image": without_person(test_pool)})
+    results["confidence"] = confidence_threshold_from(cache_test["conf"].mean(dim=1), empty["conf"].mean(dim=1))
+    main = results["settings"]["paper"]
+    export_checkpoint(Path(main["checkpoint"]), checkpoint,
+                      {"test_mpjpe_mm": main["detected"]["mpjpe_mm"], "test_data": str(test_dir),
+                       "report": str(report / "report.md"), **results["confidence"]})
+    write_report(report, results)
+    atomic_write_json(report / "results.json", results)
+    return results
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI of :func:`run`."""
+    from pipeline.models import default_checkpoint
+
+    p = argparse.ArgumentParser(prog="python -m pipeline.fisheye.experiment", description=__doc__.split("\n")[0])
+    p.add_argument("--train", type=Path, required=True, help="training renders (pipeline/fisheye/datasets/train.toml)")
+    p.add_argument("--test", type=Path, required=True,
+                   help="held-out test renders (pipeline/fisheye/datasets/test.toml)")
+    p.add_argument("--work", type=Path, default=Path("out/fisheye_work"), help="intermediate checkpoints (resume)")
+    p.add_argument("--checkpoint", type=Path, default=default_checkpoint("fisheye"), help="the exported model")
+    p.add_argument("--report", type=Path, default=Path("docs/fisheye_report"))
+    for f in dataclasses.fields(Recipe):
+        p.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default)
+    p.add_argument("--only-pretrain", action="store_true", help="stop after the mocap pre-trainings")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads (0: torch's default; 1 is faster on a machine busy rendering)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    recipe = Recipe(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Recipe)})
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    results = run(args.train, args.test, args.work, args.checkpoint, args.report, recipe, progress=not args.no_progress,
+                  only_pretrain=args.only_pretrain)
+    if args.only_pretrain:
+        print(json.dumps(results))
+        return 0
+    for name, r in results["settings"].items():
+        print(f"{name:8s} MPJPE {r['detected']['mpjpe_mm']:.1f} mm (ground-truth 2D: {r['gt2d']['mpjpe_mm']:.1f} mm)"
+              f"  paper: {PAPER_MPJPE_MM.get(name, float('nan')):.1f}")
+    print(f"checkpoint {args.checkpoint}; report {args.report / 'report.md'}")
+    print(json.dumps({"seconds": round(results["seconds"], 1)}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

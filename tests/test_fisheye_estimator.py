@@ -525,3 +525,37 @@ def test_torchrun_data_parallel_keeps_ranks_in_sync(tmp_path: Path) -> None:
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
     model, data = load_model(tmp_path / "ckpt.pt")
     assert data.step == 40 and all(torch.equal(model.state_dict()[k], w0[k]) for k in params)
+
+
+@needs_data
+def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> None:
+    """Mirrored samples: the mirrored 3D joints through the mirrored lens project onto the mirrored 2D joints,
+    and the image is flipped (checked at the pixels of a joint)."""
+    from datagen.cameras import KannalaBrandt
+    from pipeline.fisheye.experiment import _augmented, load_pool, mirror_permutation
+    from pipeline.fisheye.train import PooledBatches, subset_batch
+    from tests.fixtures_dataset import make_synthetic_dataset
+
+    names = list(mocap.load_target("xr_egopose16").joint_names)
+    perm = mirror_permutation(names)
+    assert [names[i] for i in perm][2:5] == ["RightArm", "RightForeArm", "RightHand"] and perm[perm[5]] == 5
+    root = make_synthetic_dataset(tmp_path / "ds", n=6)
+    pool = load_pool(root, 64, progress=False)
+    fisheye = [i for i, k in enumerate(pool["intrinsics"][:, 4:].abs().sum(dim=1) > 0) if k]
+    pool = subset_batch({k: v for k, v in pool.items() if k not in ("category", "person_mask")}, fisheye)
+    get = _augmented(PooledBatches(pool, len(fisheye), seed=0), names)
+    flipped_any = False
+    for step in range(6):
+        b = get(step)
+        for i in range(len(fisheye)):
+            fx, fy, cx, cy, *k = b["intrinsics"][i].double().tolist()
+            cam = KannalaBrandt(fx=fx, fy=fy, cx=cx, cy=cy, k=tuple(k), width=64, height=64)
+            uv = np.asarray(cam.project(b["joints_3d_cam"][i].double().numpy()))
+            assert np.abs(uv - b["joints_2d"][i].double().numpy()).max() < 1e-3
+            src = next(j for j, sid in enumerate(pool["id"]) if sid == b["id"][i])
+            if not torch.equal(b["joints_2d"][i], pool["joints_2d"][src]):
+                flipped_any = True
+                assert torch.allclose(b["joints_2d"][i, perm, 0], 63 - pool["joints_2d"][src, :, 0], atol=1e-4)
+                ratio = b["image"][i].mean(dim=0) / pool["image"][src].mean(dim=0).flip(-1).clamp_min(1e-3)
+                assert float(ratio.std()) < 0.2  # the same picture mirrored, up to the photometric jitter
+    assert flipped_any

@@ -24,6 +24,7 @@ from typing import Any
 import torch
 
 from datagen.atomic import atomic_write_json
+from datagen.cameras import FisheyeSampler
 
 from .losses import AC_KINDS, LossWeights
 from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
@@ -146,7 +147,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
         model, data = load_model(args.checkpoint, map_location=args.device)
         if args.data == MOCAP:
             held = HELD_OUT_CLIPS if args.test_clips is None else tuple(args.test_clips)
-            ds = MocapPairs("test", held_out=held, length=args.samples, seed=args.seed)
+            W, H = model.config.image_size  # 2D joints in pixels of the model's input size
+            ds = MocapPairs("test", held_out=held, length=args.samples, seed=args.seed,
+                            sampler=FisheyeSampler(W, H, fov_deg=model.config.fov_deg))
         else:
             ds = _pose_dataset(args.data, args.test_clips, "test", images=data.kind == "full")
         loader = torch.utils.data.DataLoader(ds, batch_size=args.batch_size, num_workers=args.workers)

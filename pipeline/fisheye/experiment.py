@@ -58,6 +58,7 @@ from .train import (
     PooledBatches,
     StepLoader,
     TrainConfig,
+    evaluate,
     has_3d_mask,
     load_lifting_weights,
     load_model,
@@ -124,10 +125,10 @@ class Recipe:
     window: int = 7
     pretrain_steps: int = 2500
     pretrain_batch: int = 64
-    image_steps: int = 450
+    image_steps: int = 2000
     image_batch: int = 16
     image_lr: float = 1e-3
-    head_steps: int = 1500
+    head_steps: int = 800
     head_batch: int = 64
     head_lr: float = 2e-4
     head_noise_px: float = 1.0
@@ -238,12 +239,28 @@ def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progres
         resume = out
     batches = PooledBatches({k: v for k, v in pool.items() if k not in ("category", "person_mask")}, cfg.batch_size,
                             seed=recipe.seed)
-    train(cfg, _augmented(batches), out=out, resume=resume, progress=progress)
+    names = list(load_target(cfg.model.joint_set).joint_names)
+    train(cfg, _augmented(batches, names), out=out, resume=resume, progress=progress)
     return out
 
 
-def _augmented(batches: PooledBatches) -> Any:
-    """Photometric augmentation (brightness, contrast, colour balance per image; geometry untouched)."""
+def mirror_permutation(joint_names: Sequence[str]) -> list[int]:
+    """Index of each joint's mirror image (Left* <-> Right*, others themselves)."""
+    idx = {n: i for i, n in enumerate(joint_names)}
+    out = []
+    for n in joint_names:
+        m = "Right" + n[4:] if n.startswith("Left") else "Left" + n[5:] if n.startswith("Right") else n
+        out.append(idx.get(m, idx[n]))
+    return out
+
+
+def _augmented(batches: PooledBatches, joint_names: Sequence[str]) -> Any:
+    """Augmentation of the image branch's batches: photometric (brightness, contrast, colour balance per
+    image) and a horizontal mirror of half the images (2D joints mirrored, u -> W - 1 - u, and left/right
+    swapped). A mirrored fisheye image is the image of the mirrored scene through the mirrored lens
+    (cx -> W - 1 - cx, same f, k1, k2), so the heatmap targets stay exact; the 3D labels are not used by
+    this stage (lambda_3d = lambda_ac = 0) and are mirrored too (x -> -x) for consistency."""
+    perm = torch.tensor(mirror_permutation(joint_names))
 
     def get(step: int) -> dict[str, Any]:
         b = dict(batches(step))
@@ -252,7 +269,21 @@ def _augmented(batches: PooledBatches) -> Any:
         gain = 1.0 + 0.25 * (torch.rand(n, 1, 1, 1, generator=g) * 2 - 1)
         colour = 1.0 + 0.08 * (torch.rand(n, 3, 1, 1, generator=g) * 2 - 1)
         bias = 0.06 * (torch.rand(n, 1, 1, 1, generator=g) * 2 - 1)
-        b["image"] = (b["image"] * gain * colour + bias).clamp(0.0, 1.0)
+        image = (b["image"] * gain * colour + bias).clamp(0.0, 1.0)
+        flip = torch.rand(n, generator=g) < 0.5
+        if bool(flip.any()):
+            W = image.shape[-1]
+            image[flip] = image[flip].flip(-1)
+            uv, vis, j3 = b["joints_2d"].clone(), b["visibility"].clone(), b["joints_3d_cam"].clone()
+            uv[flip] = uv[flip][:, perm]
+            uv[flip, :, 0] = W - 1 - uv[flip, :, 0]
+            vis[flip] = vis[flip][:, perm]
+            j3[flip] = j3[flip][:, perm]
+            j3[flip, :, 0] = -j3[flip, :, 0]
+            intr = b["intrinsics"].clone()
+            intr[flip, 2] = W - 1 - intr[flip, 2]
+            b.update(joints_2d=uv, visibility=vis, joints_3d_cam=j3, intrinsics=intr)
+        b["image"] = image
         return b
 
     return get
@@ -466,6 +497,12 @@ def write_report(report: Path, results: dict[str, Any]) -> None:
         paper = PAPER_MPJPE_MM.get(name)
         lines.append(f"| {r['description']} | {r['detected']['mpjpe_mm']:.1f} | {r['gt2d']['mpjpe_mm']:.1f} | "
                      f"{f'{paper:.1f}' if paper else 'n/a'} |")
+    lines += ["", "## The lifting alone, before any image (held-out mocap pairs, ground-truth 2D)", "",
+              "2048 pairs of the held-out takes through random paper-B lenses and head mounts, "
+              f"{results['recipe']['image_size']} px images:", "",
+              "| mocap pre-training | MPJPE (mm) | reprojection with its own lens (px) |", "|---|---:|---:|"]
+    for name, m in results["mocap_lifting"].items():
+        lines.append(f"| {PRETRAININGS[name].description} | {m['mpjpe_mm']:.1f} | {m['reproj_px']:.2f} |")
     lines += ["", "## Per motion category (detected 2D)", "",
               "| setting | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
     for name, r in results["settings"].items():
@@ -530,13 +567,19 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
              for name in sorted({s.pretrain for s in settings})}
     if only_pretrain:
         return {"pretrained": {k: str(v) for k, v in lifts.items()}}
+    size = recipe.image_size
+    mocap_test = MocapPairs("test", length=2048, seed=12345, sampler=FisheyeSampler(size, size))
+    mocap_results = {}
+    for name, path in lifts.items():
+        lift_model, _ = load_model(path, kind="lifting")
+        mocap_results[name] = evaluate(lift_model, mocap_test.batches(256))
     train_pool = load_pool(train_dir, recipe.image_size, progress)
     test_pool = load_pool(test_dir, recipe.image_size, progress)
     image_ckpt = train_image_branch(train_pool, recipe, work, progress)
     image_model, _ = load_model(image_ckpt, kind="full")
     cache_train = image_features(image_model, train_pool)
     cache_test = image_features(image_model, test_pool)
-    results: dict[str, Any] = {"settings": {}}
+    results: dict[str, Any] = {"settings": {}, "mocap_lifting": mocap_results}
     for s in settings:
         full = train_heads(s, recipe, image_ckpt, lifts[s.pretrain], train_pool, cache_train, work, progress)
         model, _ = load_model(full, kind="full")

@@ -442,26 +442,32 @@ _RESNET_SPECS: dict[int, tuple[type[BasicBlock] | type[Bottleneck], tuple[int, i
 
 
 class ResNet(nn.Module):
-    """Standard ResNet-18/34/50 feature extractor (no classifier): (B, 3, H, W) -> (B, C, H/32, W/32).
+    """Standard ResNet-18/34/50 feature extractor (no classifier): (B, 3, H, W) -> (B, C, H/s, W/s).
 
-    Randomly initialised (He init, BN weight 1 / bias 0); no pretrained weights are bundled.
+    ``stages`` (1..4, default 4) stops after ``layer<stages>``: the output stride s is
+    2 ** (stages + 1) (32 for the full network, 16 with ``stages=3``) and ``out_channels`` is
+    64 * 2 ** (stages - 1) * expansion. Layers after the last stage are not built (no such keys
+    in the state dict). Randomly initialised (He init, BN weight 1 / bias 0); no pretrained
+    weights are bundled.
     """
 
-    def __init__(self, depth: int) -> None:
+    def __init__(self, depth: int, stages: int = 4) -> None:
         super().__init__()
         if depth not in _RESNET_SPECS:
             raise ValueError(f"ResNet depth {depth} not supported; choose one of {BACKBONES}")
+        if stages not in (1, 2, 3, 4):
+            raise ValueError(f"ResNet stages={stages!r} must be 1, 2, 3 or 4")
         block, layers = _RESNET_SPECS[depth]
+        self.stages = stages
         self.conv1 = nn.Conv2d(3, 64, 7, stride=2, padding=3, bias=False)
         self.bn1 = nn.BatchNorm2d(64)
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
         self._cin = 64
-        self.layer1 = self._make_layer(block, 64, layers[0], 1)
-        self.layer2 = self._make_layer(block, 128, layers[1], 2)
-        self.layer3 = self._make_layer(block, 256, layers[2], 2)
-        self.layer4 = self._make_layer(block, 512, layers[3], 2)
-        self.out_channels = 512 * block.expansion
+        for i in range(stages):
+            planes = 64 * 2**i
+            setattr(self, f"layer{i + 1}", self._make_layer(block, planes, layers[i], 1 if i == 0 else 2))
+        self.out_channels = 64 * 2 ** (stages - 1) * block.expansion
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -481,9 +487,36 @@ class ResNet(nn.Module):
         return nn.Sequential(*blocks)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) normalised image -> (B, out_channels, H/32, W/32)."""
+        """(B, 3, H, W) normalised image -> (B, out_channels, H/s, W/s) (s = 32 for 4 stages)."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        for i in range(self.stages):
+            x = getattr(self, f"layer{i + 1}")(x)
+        return x
+
+
+def deconv_head(cin: int, layers: int, channels: int, num_joints: int) -> tuple[nn.Sequential, nn.Conv2d]:
+    """Simple-Baselines heatmap head: ``layers`` x (4x4 stride-2 ConvTranspose2d, BN, ReLU) + 1x1 conv.
+
+    Each deconvolution doubles the resolution; the returned ``(deconv, head)`` map (B, cin, h, w)
+    features to (B, num_joints, h 2**layers, w 2**layers) heatmaps. Deconvolution and head weights
+    start as N(0, 0.001^2), BN weight 1 / bias 0, head bias 0.
+    """
+    mods: list[nn.Module] = []
+    for _ in range(layers):
+        mods += [nn.ConvTranspose2d(cin, channels, 4, stride=2, padding=1, bias=False),
+                 nn.BatchNorm2d(channels), nn.ReLU(inplace=True)]
+        cin = channels
+    deconv = nn.Sequential(*mods)
+    head = nn.Conv2d(cin, num_joints, 1)
+    for m in deconv.modules():
+        if isinstance(m, nn.ConvTranspose2d):
+            nn.init.normal_(m.weight, std=0.001)
+        elif isinstance(m, nn.BatchNorm2d):
+            nn.init.ones_(m.weight)
+            nn.init.zeros_(m.bias)
+    nn.init.normal_(head.weight, std=0.001)
+    nn.init.zeros_(head.bias)
+    return deconv, head
 
 
 # --------------------------------------------------------------------------- full network
@@ -504,22 +537,8 @@ class FisheyePoseNet(nn.Module):
         super().__init__()
         self.config = config
         self.backbone = ResNet(config.backbone)
-        layers: list[nn.Module] = []
-        cin = self.backbone.out_channels
-        for _ in range(config.deconv_layers):
-            layers += [nn.ConvTranspose2d(cin, config.deconv_channels, 4, stride=2, padding=1, bias=False),
-                       nn.BatchNorm2d(config.deconv_channels), nn.ReLU(inplace=True)]
-            cin = config.deconv_channels
-        self.deconv = nn.Sequential(*layers)
-        self.heatmap_head = nn.Conv2d(cin, config.num_joints, 1)
-        for m in self.deconv.modules():
-            if isinstance(m, nn.ConvTranspose2d):
-                nn.init.normal_(m.weight, std=0.001)
-            elif isinstance(m, nn.BatchNorm2d):
-                nn.init.ones_(m.weight)
-                nn.init.zeros_(m.bias)
-        nn.init.normal_(self.heatmap_head.weight, std=0.001)
-        nn.init.zeros_(self.heatmap_head.bias)
+        self.deconv, self.heatmap_head = deconv_head(self.backbone.out_channels, config.deconv_layers,
+                                                     config.deconv_channels, config.num_joints)
         self.lifting = LiftingCalibrationNet(config)
         self.image_calib: nn.Module | None = None
         if config.calib_image_features:
@@ -580,6 +599,7 @@ __all__ = [
     "ResNet",
     "build_model",
     "calib_to_intrinsics",
+    "deconv_head",
     "heatmap_to_pixels",
     "lifting_inputs",
     "model_kind",

@@ -1,10 +1,22 @@
-"""Estimator A ("selfocc"): monocular 3D pose under self-occlusion (paper A), the 3D stage.
+"""Estimator A ("selfocc"): monocular 3D pose under self-occlusion (paper A).
 
-Paper: ``papers/A_selfocclusion_monocular_3d_pose.md``. This package holds the bpy-free 3D
-stage (sections 3.2 and 3.3); the 2D front end (mixture of pictorial structures with
-self-occlusion reasoning, section 3.1) is not part of it.
+Paper: ``papers/A_selfocclusion_monocular_3d_pose.md``. The 2D front end (section 3.1: part
+score maps, tree pictorial structures, the self-occlusion step; or MediaPipe) and the bpy-free
+3D stage (sections 3.2 and 3.3). ``python -m pipeline train|evaluate|estimate --estimator
+selfocc`` (:mod:`pipeline.selfocc.cli`); the choices are written down in
+``docs/selfocc_estimator.md``.
 
-Modules:
+Modules of the 2D front end:
+
+* :mod:`pipeline.selfocc.part_detector` — torch part heatmaps on person crops, trained on
+  PoseSynth external renders; crops and boxes.
+* :mod:`pipeline.selfocc.pictorial` — generalised distance transforms, max-sum over the
+  HumanEva-15 tree, paper A's self-occlusion step.
+* :mod:`pipeline.selfocc.frontend` — ``detect_2d`` (front ends ``parts``, ``parts+selfocc``,
+  ``mediapipe``); :mod:`pipeline.selfocc.mediapipe_frontend`; :mod:`pipeline.selfocc.frontend_types`.
+* :mod:`pipeline.selfocc.photos`, :mod:`pipeline.selfocc.pck` — COCO / MPII photos, PCK tables.
+
+Modules of the 3D stage:
 
 * :mod:`pipeline.selfocc.data` — CMU poses in 16 views, pinhole projection, normalised polar
   2D skeletons (section 3.2.1), held-out clips.

@@ -48,7 +48,13 @@ class SelfOcc3DConfig:
         route: cascade route, ``"shortest"`` or ``"forward"`` (paper).
         n_factorisation_views, tol_deg, length_source, perspective_passes: :func:`~pipeline.selfocc.lift.lift`.
         limits_dilate: dilation (cells) of the bone-angle limits.
-        seed: classifier seed.
+        seed: classifier seed (and of the augmentation noise).
+        classifier_noise_px, classifier_noise_copies: robustness to 2D noise (not in the paper):
+            the view classifier is also fitted on ``classifier_noise_copies`` copies of the
+            training views with i.i.d. Gaussian noise of ``classifier_noise_px`` pixels per
+            coordinate added to the 2D joints (pixels of the training camera,
+            :data:`pipeline.selfocc.data.DEFAULT_CAMERA`, where a person is about 340 px tall);
+            0 = the paper's noise-free fit.
     """
 
     n_components: int = 50
@@ -62,6 +68,8 @@ class SelfOcc3DConfig:
     perspective_passes: int = 2
     limits_dilate: int = 1
     seed: int = 0
+    classifier_noise_px: float = 0.0
+    classifier_noise_copies: int = 1
 
 
 @dataclass
@@ -124,8 +132,15 @@ class SelfOcc3D:
         self.n_views_ = train.n_views
         self.base_ = train.base
         self.global_base_ = train.global_base
+        class_features = train.class_features
+        if c.classifier_noise_px > 0 and c.classifier_noise_copies > 0:
+            rng = np.random.default_rng([c.seed, 4711])
+            noisy = [data.normalise(train.pixels + rng.normal(0.0, c.classifier_noise_px, train.pixels.shape),
+                                    train.bones, train.global_base, train.root)[0]
+                     for _ in range(c.classifier_noise_copies)]
+            class_features = np.concatenate([class_features, *noisy], axis=1)
         self.classifier_ = ViewClassifier(c.n_components, c.covariance_type, c.reg_covar, seed=c.seed).fit(
-            train.class_features)
+            class_features)
         self.cascade_ = CascadedTGP(train.n_views, route=c.route, **c.tgp).fit(train.features)
         self.limits_ = BoneAngleLimits.fit(train.poses_body, train.bones, dilate=c.limits_dilate)
         self.model_lengths_ = data.mean_bone_lengths(train.poses_body, train.bones)
@@ -138,20 +153,35 @@ class SelfOcc3D:
         labels, post = self.classifier_.classify(feats[None])
         return int(labels[0]), post[0]
 
-    def estimate(self, pixels: np.ndarray, camera: dict[str, Any] | CameraModel, view: int | None = None
-                 ) -> Estimate3D:
+    def estimate(self, pixels: np.ndarray, camera: dict[str, Any] | CameraModel, view: int | None = None,
+                 synthetic_views: bool = True) -> Estimate3D:
         """3D pose of one image's 2D joints ``(J, 2)`` (pixels, OpenCV convention).
 
         Args:
-            pixels: the 15 joints in :data:`pipeline.selfocc.data.JOINT_SET` order.
+            pixels: the 15 joints in :data:`pipeline.selfocc.data.JOINT_SET` order, all finite.
             camera: pinhole intrinsics (spec dict or model); the camera is assumed level.
             view: known view class (skips the classifier), or None.
+            synthetic_views: False = ablation without synthetic views: the lift uses the input
+                view alone (bone lengths of the 3D model, signs from the bone-angle limits where
+                they decide, else the factorisation's default +1), no cascade is run.
+
+        Raises:
+            ValueError: pixels of the wrong shape or not finite, a non-pinhole camera, or a
+                degenerate skeleton (all joints on one point).
         """
         cam = camera if isinstance(camera, CameraModel) else from_dict(dict(camera))
         if not isinstance(cam, Pinhole):
             raise ValueError(f"the 3D stage needs a pinhole camera, got {cam.model!r}")
         K = cam.intrinsic_matrix()
         pixels = np.asarray(pixels, dtype=np.float64)
+        if pixels.shape != (self.n_joints_, 2):
+            raise ValueError(f"2D joints must be ({self.n_joints_}, 2) pixels, got shape {pixels.shape}")
+        bad = np.flatnonzero(~np.all(np.isfinite(pixels), axis=1))
+        if len(bad):
+            raise ValueError(f"2D joints {[self.joint_names_[i] for i in bad]} are missing (NaN or infinite); "
+                             "the 3D stage needs all joints")
+        if float(np.ptp(pixels, axis=0).max()) <= 1e-6:
+            raise ValueError("all 2D joints are on one point; no skeleton to lift")
         t0 = time.perf_counter()
         if view is None:
             view, post = self.classify(pixels, K)
@@ -177,9 +207,10 @@ class SelfOcc3D:
                 yield off, skel
 
         c = self.config
-        res = lift(pixels, K, view, views(), self.bones_, self.model_lengths_, self.limits_, n_views=self.n_views_,
-                   root=self.root_, n_factorisation_views=c.n_factorisation_views, tol_deg=c.tol_deg,
-                   length_source=c.length_source, perspective_passes=c.perspective_passes)
+        res = lift(pixels, K, view, views() if synthetic_views else iter(()), self.bones_, self.model_lengths_,
+                   self.limits_, n_views=self.n_views_, root=self.root_, n_factorisation_views=c.n_factorisation_views,
+                   tol_deg=c.tol_deg, length_source=c.length_source if synthetic_views else "model",
+                   perspective_passes=c.perspective_passes)
         t2 = time.perf_counter()
         seconds = {"classify": t1 - t0, "cascade": cascade_time[0], "lift": t2 - t1 - cascade_time[0],
                    "total": t2 - t0}

@@ -1,0 +1,539 @@
+"""Command-line pieces of estimator A (paper A), for ``python -m pipeline ... --estimator selfocc``.
+
+    python -m pipeline train --estimator selfocc                      # 3D stage -> models/selfocc/stage3d.*
+    python -m pipeline train --estimator selfocc --detector-data out/selfocc_train --detector-steps 1500
+    python -m pipeline evaluate --estimator selfocc --data out/selfocc_test --report docs/selfocc_report
+    python -m pipeline estimate --estimator selfocc --image photo.png --out photo.estimate.json
+
+``pipeline/__main__.py`` adds each ``add_*_arguments`` to its parser and calls ``run_*``; every
+``run_*`` returns a process exit code: 0 success, 2 bad input (a missing or corrupt model file,
+an unreadable image, 2D joints with missing values, ...), reported as one ``error: ...`` line on
+stderr without a traceback.
+
+``estimate`` writes an estimate file (``datagen.estimate_file``; DESIGN.md "Estimate file") with
+the contract fields and these extra ones: ``view`` (``class`` index 0..15 and ``azimuth_deg``:
+the camera's azimuth around the person, 0 = in front, 90 = at the person's left), ``occluded``
+(per joint, the front end's self-occlusion flags), ``front_end``, ``low_confidence`` and
+``reason``, ``camera_assumed`` (True when no ``--camera`` was given: then the camera is the
+default pinhole of :func:`default_camera`, horizontal field of view :data:`DEFAULT_HFOV_DEG`
+degrees, principal point at the image centre), ``box`` and ``seconds``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.models import default_checkpoint
+
+from . import data
+from .frontend_types import FRONT_ENDS, NUM_JOINTS
+from .model_io import ModelFileError, load_stage3d, model_files, save_stage3d, stage3d_matches
+from .stage3d import SelfOcc3D, SelfOcc3DConfig
+
+#: Front end of ``estimate`` when none is given: MediaPipe measured best on the synthetic test renders
+#: and the real photos (docs/selfocc_report/pck.md); ``parts+selfocc`` is paper A's own.
+DEFAULT_FRONT_END = "mediapipe"
+
+#: Default training frames per clip (14 training clips -> 1374 poses x 16 views; a 7.7 MB npz).
+DEFAULT_FRAMES_PER_CLIP = 100
+#: Noise (pixels, training camera) of the view classifier's augmented copy of the training views: on the
+#: held-out clips with 5 px input noise it raised exact view accuracy from 0.39 to 0.65 (within one class
+#: 0.74 -> 0.98) and on noise-free input from 0.86 to 0.90 (100 frames per clip, 50 mixtures).
+DEFAULT_CLASSIFIER_NOISE_PX = 5.0
+#: Horizontal field of view (degrees) of the camera assumed when ``estimate`` gets no ``--camera``.
+DEFAULT_HFOV_DEG = 55.0
+#: A person whose 2D joints span fewer pixels than this (height) is flagged low-confidence.
+MIN_PERSON_PX = 32.0
+#: Joints with a score at or below this are flagged (``--joints-2d`` score 0 = not seen).
+MIN_JOINT_SCORE = 0.0
+
+
+class CliError(ValueError):
+    """Bad command-line input; printed as one ``error:`` line, exit code 2."""
+
+
+def _progress(enabled: bool) -> Any:
+    def say(msg: str) -> None:
+        if enabled:
+            print(msg, file=sys.stderr, flush=True)
+    return say
+
+
+# --------------------------------------------------------------------------- train
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``train``."""
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"model folder (default {default_checkpoint('selfocc')}); stage3d.npz/.json are written there")
+    p.add_argument("--frames-per-clip", type=int, default=DEFAULT_FRAMES_PER_CLIP,
+                   help="random CMU frames per training clip (paper: 5 per sequence over ~2800 sequences)")
+    p.add_argument("--components", type=int, default=50, help="GMM mixtures per view class (paper: 50)")
+    p.add_argument("--classifier-noise-px", type=float, default=DEFAULT_CLASSIFIER_NOISE_PX,
+                   help="also fit the view classifier on a copy of the training views with this much Gaussian 2D "
+                        "noise (pixels of the 1000 px training camera; 0 = the paper's noise-free fit)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true", help="refit the 3D stage even if a matching one exists")
+    p.add_argument("--detector-data", nargs="+", type=Path, default=None,
+                   help="also train the part detector on these PoseSynth datasets (e.g. out/selfocc_train)")
+    p.add_argument("--detector-steps", type=int, default=1500, help="part-detector optimisation steps")
+    p.add_argument("--detector-batch-size", type=int, default=None, help="part-detector batch size")
+    p.add_argument("--detector-lr", type=float, default=None, help="part-detector learning rate")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def _training_request(args: argparse.Namespace, clips: Sequence[data.ClipFile]) -> dict[str, Any]:
+    return {"clips": [c.clip_id for c in clips], "frames_per_clip": int(args.frames_per_clip),
+            "seed": int(args.seed), "held_out_clips": list(data.HELD_OUT_CLIPS)}
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """``train``: fit the 3D stage on the CMU training clips (and optionally the part detector); save."""
+    say = _progress(not args.no_progress)
+    out = Path(args.out) if args.out is not None else default_checkpoint("selfocc")
+    try:
+        if args.frames_per_clip < 1 or args.components < 1:
+            raise CliError("--frames-per-clip and --components must be >= 1")
+        if args.classifier_noise_px < 0:
+            raise CliError("--classifier-noise-px must be >= 0")
+        train_clips, _ = data.split_clips(data.discover_clips())
+        config = SelfOcc3DConfig(n_components=int(args.components), seed=int(args.seed),
+                                 classifier_noise_px=float(args.classifier_noise_px))
+        request = _training_request(args, train_clips)
+        npz, js = model_files(out)
+        if not args.force and stage3d_matches(out, config, {"request": request}):
+            say(f"3D stage: {js} matches the requested config and training data; skipped (--force refits)")
+        else:
+            t0 = time.perf_counter()
+            say(f"3D stage: {len(train_clips)} training clips x {args.frames_per_clip} frames x {data.N_VIEWS} views "
+                f"(held out: {', '.join(data.HELD_OUT_CLIPS)})")
+            train = data.build_view_set(train_clips, args.frames_per_clip, seed=args.seed)
+            t1 = time.perf_counter()
+            say(f"3D stage: {train.n_poses} poses in {t1 - t0:.1f} s; fitting the view classifier "
+                f"({config.n_components} mixtures x {train.n_views} classes) and {2 * train.n_views} twin GPs")
+            model = SelfOcc3D(config).fit(train)
+            t2 = time.perf_counter()
+            save_stage3d(model, out, training={"request": request, "n_poses": int(train.n_poses),
+                                               "n_views": int(train.n_views), "seconds_data": round(t1 - t0, 2),
+                                               "seconds_fit": round(t2 - t1, 2)})
+            say(f"3D stage: fitted in {t2 - t1:.1f} s; wrote {npz} ({npz.stat().st_size / 1e6:.1f} MB) and {js}")
+        if args.detector_data:
+            from .part_detector import train_part_detector
+
+            missing = [str(d) for d in args.detector_data if not Path(d).is_dir()]
+            if missing:
+                raise CliError(f"--detector-data: no dataset folder {', '.join(missing)}")
+            kw: dict[str, Any] = {}
+            if args.detector_batch_size is not None:
+                kw["batch_size"] = int(args.detector_batch_size)
+            if args.detector_lr is not None:
+                kw["lr"] = float(args.detector_lr)
+            say(f"part detector: {args.detector_steps} steps on {', '.join(map(str, args.detector_data))}")
+            path = train_part_detector([Path(d) for d in args.detector_data], out / "part_detector.pt",
+                                       steps=int(args.detector_steps), seed=int(args.seed),
+                                       progress=not args.no_progress, **kw)
+            say(f"part detector: wrote {path}")
+    except (CliError, ModelFileError, FileNotFoundError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"trained estimator A into {out}")
+    return 0
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``evaluate``."""
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help=f"model folder (default {default_checkpoint('selfocc')})")
+    p.add_argument("--test-frames-per-clip", type=int, default=5, help="held-out CMU frames per clip")
+    p.add_argument("--views", type=int, nargs="+", default=None, help="view classes to evaluate (default all 16)")
+    p.add_argument("--noise-px", type=float, default=5.0,
+                   help="std. dev. (pixels, per coordinate) of the Gaussian noise added to ground-truth 2D in the "
+                        "noise setting: a stand-in for detector noise, on the 1000 px training camera")
+    p.add_argument("--no-ablation", action="store_true", help="skip the settings without synthetic views")
+    p.add_argument("--data", type=Path, default=None,
+                   help="also evaluate on this rendered PoseSynth dataset (e.g. out/selfocc_test)")
+    p.add_argument("--front-ends", nargs="*", default=list(FRONT_ENDS), choices=FRONT_ENDS,
+                   help="2D front ends to run on --data images (default: all; mediapipe only if installed)")
+    p.add_argument("--max-samples", type=int, default=None, help="--data: at most this many samples")
+    p.add_argument("--report", type=Path, default=None,
+                   help="write report.md, results.csv, per_view.csv and per_joint.png into this folder")
+    p.add_argument("--seed", type=int, default=1, help="seed of the held-out frames and of the pixel noise")
+    p.add_argument("--device", default="cpu", help="accepted for symmetry with other estimators; A runs on CPU")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """``evaluate``: MPJPE (mm) of the 3D stage on held-out CMU clips and, with ``--data``, on renders."""
+    from .evaluate import evaluate_dataset, evaluate_mocap, heldout_view_set, write_report
+
+    say = _progress(not args.no_progress)
+    ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")
+    try:
+        if args.data is not None and not (Path(args.data) / "manifest.json").is_file():
+            raise CliError(f"--data {args.data}: not a PoseSynth dataset (no manifest.json)")
+        if args.noise_px < 0:
+            raise CliError("--noise-px must be >= 0")
+        model = load_stage3d(ckpt)
+        views = args.views
+        if views is not None and any(not 0 <= v < model.n_views_ for v in views):
+            raise CliError(f"--views must be in 0..{model.n_views_ - 1}")
+        t0 = time.perf_counter()
+        test = heldout_view_set(model, args.test_frames_per_clip, seed=args.seed)
+        say(f"held-out: {test.n_poses} poses x {len(views or range(test.n_views))} views")
+        kw = {"views": views, "seed": args.seed, "progress": say}
+        results = [evaluate_mocap(model, test, "mocap_gt2d", "held-out CMU, exact ground-truth 2D",
+                                  short="ground-truth 2D", **kw)]
+        tall = float(np.ptp(test.pixels[..., 1], axis=-1).mean())
+        noise = f"ground-truth 2D + Gaussian noise {args.noise_px:g} px per coordinate (a stand-in for detector " \
+                f"noise, not a detector; the person is {tall:.0f} px tall on average in these views)"
+        if args.noise_px > 0:
+            results.append(evaluate_mocap(model, test, "mocap_gt2d_noise", f"held-out CMU, {noise}",
+                                          noise_px=args.noise_px, short=f"ground truth + {args.noise_px:g} px noise",
+                                          **kw))
+        if not args.no_ablation:
+            results.append(evaluate_mocap(model, test, "mocap_gt2d_noviews", "held-out CMU, exact ground-truth 2D, "
+                                          "ablation: no synthetic views (input view only)", synthetic_views=False,
+                                          short="ground-truth 2D, no synthetic views", **kw))
+            if args.noise_px > 0:
+                results.append(evaluate_mocap(model, test, "mocap_gt2d_noise_noviews",
+                                              f"held-out CMU, {noise}, ablation: no synthetic views",
+                                              noise_px=args.noise_px, synthetic_views=False,
+                                              short=f"ground truth + {args.noise_px:g} px noise, no synthetic views",
+                                              **kw))
+        notes: list[str] = []
+        if args.data is not None:
+            fes = list(args.front_ends or [])
+            res, notes = evaluate_dataset(model, args.data, fes, front_end_dir=ckpt, max_samples=args.max_samples,
+                                          progress=say)
+            results += res
+        elapsed = time.perf_counter() - t0
+    except (CliError, ModelFileError, FileNotFoundError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{'setting':28s} {'n':>5s} {'abs mm':>8s} {'aligned':>8s} {'view=':>6s} {'s/img 3D':>9s} {'s/img all':>9s}")
+    for r in results:
+        s = r.summary()
+        print(f"{r.name:28s} {s['n']:5d} {s['mpjpe_mm']:8.1f} {s['aligned_mm']:8.1f} {s['view_exact']:6.2f} "
+              f"{s['seconds_3d']:9.3f} {s['seconds_total']:9.3f}" + (f"  ({s['failures']} failed)" if s['failures']
+                                                                     else ""))
+    for n in notes:
+        print(f"note: {n}")
+    if args.report is not None:
+        meta = {"checkpoint": str(ckpt), "command": _command_line(args),
+                "model_summary": _model_summary(ckpt, args.noise_px), "seconds": round(elapsed, 1)}
+        try:
+            paths = write_report(results, args.report, meta, notes)
+        except OSError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    parts = ["python -m pipeline evaluate --estimator selfocc"]
+    for key in ("checkpoint", "test_frames_per_clip", "noise_px", "data", "max_samples", "report", "seed"):
+        v = getattr(args, key, None)
+        if v is not None:
+            parts.append(f"--{key.replace('_', '-')} {shlex.quote(str(v))}")
+    if args.views:
+        parts.append("--views " + " ".join(map(str, args.views)))
+    if args.no_ablation:
+        parts.append("--no-ablation")
+    return " ".join(parts)
+
+
+def _model_summary(ckpt: Path, test_noise_px: float = 0.0) -> str:
+    try:
+        meta = json.loads(model_files(ckpt)[1].read_text())
+        t = meta.get("training", {})
+        req = t.get("request", {})
+        noise = float(meta["config"].get("classifier_noise_px", 0.0))
+        return (f"{t.get('n_poses', '?')} CMU poses from {len(req.get('clips', []))} clips x "
+                f"{meta['sizes']['n_views']} views, {meta['config']['n_components']} mixtures per view class"
+                + (f"; the view classifier is also fitted on a copy of the training views with {noise:g} px "
+                   "Gaussian 2D noise (not in the paper)" if noise else "")
+                + (" — the same sigma as the noise setting below, so that setting is not independent of it"
+                   if noise and noise == test_noise_px else ""))
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+
+
+# --------------------------------------------------------------------------- estimate
+
+
+def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``estimate``."""
+    p.add_argument("--image", required=True, type=Path, help="input image (PNG/JPEG)")
+    p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help=f"model folder (default {default_checkpoint('selfocc')})")
+    p.add_argument("--camera", type=Path, default=None,
+                   help="pinhole camera of the image (datagen.cameras spec JSON, pixels); default: a pinhole with "
+                        f"{DEFAULT_HFOV_DEG:g} deg horizontal field of view centred on the image (camera_assumed)")
+    p.add_argument("--front-end", choices=FRONT_ENDS, default=DEFAULT_FRONT_END,
+                   help=f"2D front end (default {DEFAULT_FRONT_END}: measured best, docs/selfocc_report/pck.md)")
+    p.add_argument("--box", type=float, nargs=4, metavar=("X0", "Y0", "X1", "Y1"), default=None,
+                   help="person box in pixels (default: the whole image)")
+    p.add_argument("--joints-2d", type=Path, default=None,
+                   help="use these 2D joints instead of a front end: JSON with 'joints_2d' (15 x 2 pixels, "
+                        "HumanEva-15 order or named by 'joint_names'; null = missing) and optional 'scores'")
+    p.add_argument("--device", default="cpu", help="accepted for the add-on's command line; A runs on CPU")
+
+
+def default_camera(width: int, height: int, hfov_deg: float = DEFAULT_HFOV_DEG) -> dict[str, Any]:
+    """The assumed pinhole camera of a ``width x height`` image: ``fx = fy = (W / 2) / tan(hfov / 2)``, centred.
+
+    The principal point is the image centre ``((W - 1) / 2, (H - 1) / 2)`` (OpenCV pixel convention).
+    """
+    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return {"model": "pinhole", "fx": f, "fy": f, "cx": (width - 1) / 2.0, "cy": (height - 1) / 2.0,
+            "width": int(width), "height": int(height)}
+
+
+def _read_camera(path: Path, width: int, height: int) -> dict[str, Any]:
+    from datagen.cameras import CameraModelError, from_dict
+
+    try:
+        spec = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CliError(f"--camera {path}: file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CliError(f"--camera {path}: not a readable JSON camera spec ({exc})") from None
+    if not isinstance(spec, dict):
+        raise CliError(f"--camera {path}: must be a JSON object (a datagen.cameras spec)")
+    spec = dict(spec)
+    if isinstance(spec.get("camera"), dict):  # a label or an estimate file: take its camera
+        spec = dict(spec["camera"])
+    spec.setdefault("width", width)
+    spec.setdefault("height", height)
+    try:
+        cam = from_dict(spec)
+    except CameraModelError as exc:
+        raise CliError(f"--camera {path}: {exc}") from None
+    if cam.model != "pinhole":
+        raise CliError(f"--camera {path}: field 'model' is {cam.model!r}; estimator A needs a pinhole camera")
+    if (cam.width, cam.height) != (width, height):
+        raise CliError(f"--camera {path}: fields 'width'/'height' are {cam.width}x{cam.height}, the image is "
+                       f"{width}x{height}")
+    out = cam.to_dict()
+    for key in ("rig", "world_to_camera"):
+        if spec.get(key) is not None:
+            out[key] = spec[key]
+    return out
+
+
+def read_joints_2d(path: Path, joint_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """``(J, 2)`` pixels (NaN = missing) and ``(J,)`` scores (1 when not given) from a ``--joints-2d`` JSON.
+
+    Accepted: ``{"joints_2d": [[u, v] | null, ...], "scores": [...], "joint_names": [...]}`` (an
+    estimate or a label works), or a bare ``[[u, v], ...]`` list in ``joint_names`` order.
+    """
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CliError(f"--joints-2d {path}: file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CliError(f"--joints-2d {path}: not readable JSON ({exc})") from None
+    if isinstance(obj, list):
+        obj = {"joints_2d": obj}
+    if not isinstance(obj, dict) or "joints_2d" not in obj:
+        raise CliError(f"--joints-2d {path}: field 'joints_2d' missing")
+    rows = obj["joints_2d"]
+    names = obj.get("joint_names") or list(joint_names)
+    if not isinstance(rows, list) or not isinstance(names, list) or len(rows) != len(names):
+        raise CliError(f"--joints-2d {path}: field 'joints_2d' must be a list with one [u, v] per joint name "
+                       f"({len(joint_names)} HumanEva-15 joints when 'joint_names' is absent)")
+    scores_in = obj.get("scores")
+    if scores_in is not None and (not isinstance(scores_in, list) or len(scores_in) != len(rows)):
+        raise CliError(f"--joints-2d {path}: field 'scores' must have one value per joint")
+    index = {str(n): i for i, n in enumerate(names)}
+    missing_names = [n for n in joint_names if n not in index]
+    if missing_names:
+        raise CliError(f"--joints-2d {path}: field 'joint_names' lacks {missing_names}")
+    pix = np.full((len(joint_names), 2), np.nan)
+    scores = np.ones(len(joint_names))
+    for j, name in enumerate(joint_names):
+        r = rows[index[name]]
+        if r is not None:
+            try:
+                uv = [float("nan") if v is None else float(v) for v in r]
+            except (TypeError, ValueError):
+                raise CliError(f"--joints-2d {path}: field 'joints_2d' entry for {name!r} is {r!r}, expected "
+                               "[u, v] numbers or null") from None
+            if len(uv) != 2:
+                raise CliError(f"--joints-2d {path}: field 'joints_2d' entry for {name!r} has {len(uv)} values")
+            pix[j] = uv
+        if scores_in is not None:
+            s = scores_in[index[name]]
+            try:
+                scores[j] = float("nan") if s is None else float(s)
+            except (TypeError, ValueError):
+                raise CliError(f"--joints-2d {path}: field 'scores' entry for {name!r} is {s!r}") from None
+    return pix, scores
+
+
+def estimate_dict(model: SelfOcc3D, rgb_shape: tuple[int, int], pixels: np.ndarray, scores: np.ndarray,
+                  camera: dict[str, Any], camera_assumed: bool, front_end: str, image: str | None,
+                  occluded: np.ndarray | None = None, reasons: Sequence[str] = (),
+                  box: Sequence[float] | None = None, seconds_2d: float = 0.0) -> dict[str, Any]:
+    """Lift ``pixels (15, 2)`` with the 3D stage and build the estimate-file dict (module docstring).
+
+    Raises CliError for missing joints (NaN) or a 2D pose the 3D stage cannot lift; joints with a
+    score <= :data:`MIN_JOINT_SCORE` and a person under :data:`MIN_PERSON_PX` pixels tall are
+    lifted and flagged ``low_confidence`` with a ``reason``.
+    """
+    names = list(model.joint_names_)
+    pixels = np.asarray(pixels, dtype=np.float64)
+    scores = np.asarray(scores, dtype=np.float64)
+    missing = [names[j] for j in range(len(names)) if not np.all(np.isfinite(pixels[j]))]
+    if missing:
+        raise CliError(f"2D joints {missing} are missing (null/NaN) in the {front_end} input; the 3D stage needs "
+                       f"all {len(names)} joints")
+    reasons = list(reasons)
+    unseen = [names[j] for j in range(len(names)) if not (np.isfinite(scores[j]) and scores[j] > MIN_JOINT_SCORE)]
+    if unseen:
+        reasons.append(f"joints {unseen} have score 0 (not seen); their 2D positions are guesses")
+    height = float(np.ptp(pixels[:, 1]))
+    span = float(np.ptp(pixels, axis=0).max())
+    if span < MIN_PERSON_PX:
+        reasons.append(f"person is only {span:.1f} px tall/wide (< {MIN_PERSON_PX:.0f} px)")
+    t0 = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            est = model.estimate(pixels, camera)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise CliError(f"the 3D stage cannot lift these 2D joints: {exc}") from None
+    t1 = time.perf_counter()
+    j3 = np.asarray(est.joints_3d_cam, dtype=np.float64)
+    if not np.all(np.isfinite(j3)):
+        raise CliError("the 3D stage gave non-finite joints for these 2D joints (degenerate skeleton)")
+    if np.any(j3[:, 2] <= 0):
+        reasons.append("some 3D joints are behind the camera")
+    W, H = rgb_shape[1], rgb_shape[0]
+    cam = dict(camera)
+    cam["width"], cam["height"] = int(W), int(H)
+    n = model.n_views_
+    out = est.to_estimate(image)
+    out.update({
+        "joints_2d": pixels.tolist(),
+        "camera": cam,
+        "scores": [float(s) if np.isfinite(s) else 0.0 for s in np.clip(scores, 0.0, 1.0)],
+        "view": {"class": int(est.view), "azimuth_deg": 360.0 * est.view / n,
+                 "posterior": [float(p) for p in est.view_posterior]},
+        "occluded": [bool(o) for o in (occluded if occluded is not None else np.zeros(len(names), bool))],
+        "front_end": front_end,
+        "low_confidence": bool(reasons),
+        "reason": "; ".join(reasons),
+        "camera_assumed": bool(camera_assumed),
+        "box": None if box is None else [float(v) for v in box],
+        "person_height_px": height,
+        "seconds": {"front_end": round(seconds_2d, 4), "stage3d": round(t1 - t0, 4),
+                    **{f"stage3d_{k}": round(v, 4) for k, v in est.seconds.items()}},
+    })
+    return out
+
+
+def run_estimate(args: argparse.Namespace) -> int:
+    """``estimate``: one image -> 2D joints (front end or ``--joints-2d``) -> 3D stage -> estimate file."""
+    from datagen.dataset_io import DatasetError, read_image
+    from datagen.estimate_file import EstimateFileError, write_estimate
+
+    ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")
+    try:
+        if not Path(args.image).is_file():
+            raise CliError(f"--image {args.image}: file not found")
+        rgb = read_image(args.image)
+        H, W = rgb.shape[:2]
+        model = load_stage3d(ckpt)
+        if model.n_joints_ != NUM_JOINTS:
+            raise ModelFileError(f"has {model.n_joints_} joints, the front ends give {NUM_JOINTS}",
+                                 model_files(ckpt)[1], "joint_names")
+        if args.camera is not None:
+            camera, assumed = _read_camera(Path(args.camera), W, H), False
+        else:
+            camera, assumed = default_camera(W, H), True
+        box = tuple(args.box) if args.box is not None else None
+        if box is not None and not (box[2] > box[0] and box[3] > box[1]):
+            raise CliError(f"--box {' '.join(map(str, box))}: needs X1 > X0 and Y1 > Y0")
+        t0 = time.perf_counter()
+        occluded, reasons = None, []
+        if args.joints_2d is not None:
+            pixels, scores = read_joints_2d(Path(args.joints_2d), model.joint_names_)
+            front_end = "joints-2d-file"
+        else:
+            from . import frontend
+
+            front_end = args.front_end
+            det_model = pic = None
+            if front_end != "mediapipe":
+                det_model, pic = frontend.load_front_end(ckpt)
+            try:
+                det = frontend.detect_2d(rgb, front_end, box=box, detector=det_model, pictorial=pic)
+            except ImportError as exc:
+                raise CliError(f"front end {front_end!r} is not available: {exc}") from None
+            if det is None:
+                raise CliError(f"no person found in {args.image} by front end {front_end!r}")
+            pixels, scores, occluded = det.joints_2d, det.scores, det.occluded
+            box = det.box
+            if det.low_confidence:
+                reasons.append(det.reason or "the front end flagged the detection")
+            if not np.all(np.isfinite(pixels)):
+                found = int(np.isfinite(pixels).all(axis=1).sum())
+                raise CliError(f"no person found in {args.image}: front end {front_end!r} placed {found} of "
+                               f"{NUM_JOINTS} joints" + (f" ({det.reason})" if det.reason else ""))
+        t1 = time.perf_counter()
+        est = estimate_dict(model, (H, W), pixels, scores, camera, assumed, front_end,
+                            str(Path(args.image).resolve()), occluded, reasons, box, t1 - t0)
+        write_estimate(args.out, est)
+    except (CliError, ModelFileError, DatasetError, EstimateFileError, FileNotFoundError, ValueError,
+            OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    flag = f" (low confidence: {est['reason']})" if est["low_confidence"] else ""
+    print(f"wrote {args.out}: view class {est['view']['class']} ({est['view']['azimuth_deg']:.1f} deg){flag}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m pipeline.selfocc.cli {train,evaluate,estimate} ...`` (same as ``python -m pipeline``)."""
+    parser = argparse.ArgumentParser(prog="python -m pipeline.selfocc.cli", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, add in (("train", add_train_arguments), ("evaluate", add_evaluate_arguments),
+                      ("estimate", add_estimate_arguments)):
+        add(sub.add_parser(name))
+    args = parser.parse_args(argv)
+    return {"train": run_train, "evaluate": run_evaluate, "estimate": run_estimate}[args.command](args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = [
+    "DEFAULT_FRAMES_PER_CLIP",
+    "DEFAULT_HFOV_DEG",
+    "add_estimate_arguments",
+    "add_evaluate_arguments",
+    "add_train_arguments",
+    "default_camera",
+    "estimate_dict",
+    "main",
+    "read_joints_2d",
+    "run_estimate",
+    "run_evaluate",
+    "run_train",
+]

@@ -1,0 +1,594 @@
+"""Evaluation of estimator A (paper A): MPJPE of the 3D stage and of the whole image pipeline, and a report.
+
+Settings (each a :class:`SettingResult`; errors in millimetres, OpenCV camera frame):
+
+* ``mocap_gt2d`` — held-out CMU clips (:data:`pipeline.selfocc.data.HELD_OUT_CLIPS`) seen from the
+  16 training views (level pinhole camera, :data:`pipeline.selfocc.data.DEFAULT_CAMERA`, 5 m),
+  ground-truth 2D joints as input;
+* ``mocap_gt2d_noise`` — the same plus i.i.d. Gaussian pixel noise (``noise_px`` per coordinate):
+  a stand-in for detector noise, not a detector;
+* ``mocap_gt2d_noviews`` / ``mocap_gt2d_noise_noviews`` — ablation without synthetic views (the
+  lift from the input view alone, :meth:`pipeline.selfocc.stage3d.SelfOcc3D.estimate` with
+  ``synthetic_views=False``);
+* ``render_gt2d`` — a rendered PoseSynth dataset (e.g. ``out/selfocc_test``), the labels' 2D
+  joints as input, lifted with each sample's own pinhole camera;
+* ``render_<front end>`` — the same images through a 2D front end
+  (:func:`pipeline.selfocc.frontend.detect_2d`: ``parts``, ``parts+selfocc``, ``mediapipe``)
+  in a box around the labelled joints, then the 3D stage.
+
+Metrics per setting: MPJPE (absolute: camera frame, no alignment) and after rigid alignment
+(rotation + translation, Procrustes/Kabsch) — the mean and standard deviation over images, and
+per joint; view-classification accuracy (exact and within one class) and error per true view
+class; seconds per image of the 3D stage alone and of front end + 3D stage.
+
+The true view class of a rendered sample is the camera's azimuth around the person measured from
+the body's front, anticlockwise seen from above (:func:`view_azimuth_deg`, the convention of
+:func:`datagen.rigs.external_camera` and the training views), rounded to the 16 classes.
+
+:func:`write_report` writes ``report.md``, ``results.csv``, ``per_view.csv`` and ``per_joint.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from datagen.atomic import atomic_write
+
+from . import data
+from .lift import procrustes_align
+from .stage3d import SelfOcc3D
+from .view_classifier import circular_view_error
+
+#: Paper A, Table 2 (HumanEva-I, walking / jogging, subjects S1-S3, mm) and section 4.2's summary.
+PAPER_A = {
+    "table2_walking_mm": (75.1, 99.8, 93.8),
+    "table2_jogging_mm": (79.2, 89.8, 99.4),
+    "raw_error_mm": 200.0,
+    "aligned_error_mm": 90.0,
+    "seconds_per_image": 60.0,
+}
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class SettingResult:
+    """Per-image results of one evaluation setting.
+
+    Attributes:
+        name: setting id (``mocap_gt2d``, ``render_parts``, ...); description: one line for the report.
+        test_set: what was evaluated (clips / dataset folder).
+        joint_names: the J joints.
+        err: ``(N, J)`` absolute per-joint errors, mm; err_aligned: ``(N, J)`` after rigid alignment, mm.
+        view_true, view_pred: ``(N,)`` view classes (true -1 = unknown).
+        seconds_3d: ``(N,)`` 3D stage seconds per image; seconds_total: ``(N,)`` front end + 3D stage.
+        failures: images without a result (front end found no complete skeleton, 3D stage refused),
+            with reasons; low_confidence: images the front end flagged.
+        short: a few words naming the 2D input (report tables).
+        group: ``(N,)`` str, a group per image (the rendered body kind), or None.
+    """
+
+    name: str
+    description: str
+    test_set: str
+    joint_names: list[str]
+    err: np.ndarray
+    err_aligned: np.ndarray
+    view_true: np.ndarray
+    view_pred: np.ndarray
+    seconds_3d: np.ndarray
+    seconds_total: np.ndarray
+    n_views: int = data.N_VIEWS
+    failures: list[str] = field(default_factory=list)
+    low_confidence: int = 0
+    short: str = ""
+    group: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Images with a result."""
+        return len(self.err)
+
+    def summary(self) -> dict[str, Any]:
+        """One CSV row: means, standard deviations (over images), view accuracy, timings."""
+        img = self.err.mean(axis=1) if self.n else np.zeros(0)
+        ali = self.err_aligned.mean(axis=1) if self.n else np.zeros(0)
+        known = self.view_true >= 0
+        verr = circular_view_error(self.view_pred[known], self.view_true[known], self.n_views) if known.any() else None
+
+        def m(a: np.ndarray) -> float:
+            return float(a.mean()) if len(a) else float("nan")
+
+        def sd(a: np.ndarray) -> float:
+            return float(a.std()) if len(a) else float("nan")
+
+        return {
+            "setting": self.name, "test_set": self.test_set, "n": self.n, "failures": len(self.failures),
+            "low_confidence": self.low_confidence,
+            "mpjpe_mm": m(img), "mpjpe_std_mm": sd(img), "aligned_mm": m(ali), "aligned_std_mm": sd(ali),
+            "view_exact": float(np.mean(verr == 0)) if verr is not None else float("nan"),
+            "view_within1": float(np.mean(verr <= 1)) if verr is not None else float("nan"),
+            "seconds_3d": m(self.seconds_3d), "seconds_total": m(self.seconds_total),
+            "description": self.description,
+        }
+
+    def per_group(self) -> list[dict[str, Any]]:
+        """Rows per group (body kind of rendered samples): n, MPJPE and aligned MPJPE (mm)."""
+        if self.group is None or not self.n:
+            return []
+        return [{"setting": self.name, "group": str(g), "n": int((self.group == g).sum()),
+                 "mpjpe_mm": float(self.err[self.group == g].mean()),
+                 "aligned_mm": float(self.err_aligned[self.group == g].mean())} for g in sorted(set(self.group))]
+
+    def per_view(self) -> list[dict[str, Any]]:
+        """Rows per true view class: n, MPJPE and aligned MPJPE (mm), share classified exactly / within one."""
+        rows = []
+        for v in range(self.n_views):
+            sel = self.view_true == v
+            if not sel.any():
+                continue
+            e = circular_view_error(self.view_pred[sel], v, self.n_views)
+            rows.append({"setting": self.name, "view": v, "azimuth_deg": v * 360.0 / self.n_views,
+                         "n": int(sel.sum()), "mpjpe_mm": float(self.err[sel].mean()),
+                         "aligned_mm": float(self.err_aligned[sel].mean()),
+                         "view_exact": float(np.mean(e == 0)), "view_within1": float(np.mean(e <= 1))})
+        return rows
+
+
+def _errors(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint errors (mm) absolute and after rigid alignment, of one pose (metres in)."""
+    e = np.linalg.norm(pred - gt, axis=1) * 1000.0
+    ea = np.linalg.norm(procrustes_align(pred, gt) - gt, axis=1) * 1000.0
+    return e, ea
+
+
+def _result(name: str, description: str, test_set: str, joint_names: list[str], rows: list[tuple],
+            failures: list[str], low: int = 0, n_views: int = data.N_VIEWS, short: str = "") -> SettingResult:
+    J = len(joint_names)
+    group = None
+    if rows and len(rows[0]) == 7:
+        group = np.asarray([r[6] for r in rows], dtype=str)
+        rows = [r[:6] for r in rows]
+    if rows:
+        e, ea, vt, vp, s3, st = zip(*rows, strict=True)
+    else:
+        e = ea = (np.zeros((0, J)),)
+        vt = vp = s3 = st = ()
+    return SettingResult(name=name, description=description, test_set=test_set, joint_names=list(joint_names),
+                         err=np.reshape(np.asarray(e, dtype=np.float64), (-1, J)),
+                         err_aligned=np.reshape(np.asarray(ea, dtype=np.float64), (-1, J)),
+                         view_true=np.asarray(vt, dtype=np.int64), view_pred=np.asarray(vp, dtype=np.int64),
+                         seconds_3d=np.asarray(s3, dtype=np.float64), seconds_total=np.asarray(st, dtype=np.float64),
+                         n_views=n_views, failures=list(failures), low_confidence=low, short=short or description,
+                         group=group)
+
+
+# --------------------------------------------------------------------------- held-out mocap
+
+
+def heldout_view_set(model: SelfOcc3D, frames_per_clip: int = 5, seed: int = 1,
+                     clips: Sequence[str] = data.HELD_OUT_CLIPS) -> data.ViewSet:
+    """The held-out clips in the 16 views, normalised with the model's base skeletons."""
+    all_clips = data.discover_clips()
+    _, test = data.split_clips(all_clips, clips)
+    return data.build_view_set(test, frames_per_clip, seed=seed, base=model.base_, global_base=model.global_base_)
+
+
+def evaluate_mocap(model: SelfOcc3D, test: data.ViewSet, name: str, description: str, noise_px: float = 0.0,
+                   synthetic_views: bool = True, views: Sequence[int] | None = None, seed: int = 0,
+                   progress: Progress | None = None, short: str = "") -> SettingResult:
+    """Ground-truth 2D of a view set (plus Gaussian noise of ``noise_px`` pixels per coordinate) through the 3D stage.
+
+    The noise of image ``(v, i)`` is drawn from a generator seeded by ``(seed, v, i)``, so every
+    setting with the same ``noise_px`` sees the same noisy inputs.
+    """
+    views = list(range(test.n_views)) if views is None else [int(v) for v in views]
+    rows, failures = [], []
+    clips = sorted(set(test.clip_ids.tolist()))
+    for k, v in enumerate(views):
+        for i in range(test.n_poses):
+            px = test.pixels[v, i]
+            if noise_px > 0:
+                px = px + np.random.default_rng([seed, v, i]).normal(0.0, noise_px, px.shape)
+            t0 = time.perf_counter()
+            try:
+                est = model.estimate(px, test.camera, synthetic_views=synthetic_views)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                failures.append(f"view {v} pose {i}: {exc}")
+                continue
+            dt = time.perf_counter() - t0
+            e, ea = _errors(est.joints_3d_cam, test.joints_cam[v, i])
+            rows.append((e, ea, v, est.view, est.seconds["total"], dt))
+        if progress is not None:
+            progress(f"  {name}: view {v} done ({k + 1}/{len(views)})")
+    return _result(name, description, f"held-out CMU clips {', '.join(clips)} ({test.n_poses} poses x "
+                   f"{len(views)} views)", test.joint_names, rows, failures, n_views=test.n_views, short=short)
+
+
+# --------------------------------------------------------------------------- rendered datasets
+
+
+def view_azimuth_deg(joints_world: np.ndarray, world_to_camera: np.ndarray, joint_names: Sequence[str]) -> float:
+    """Camera azimuth around the person (degrees in [0, 360)): 0 = in front, 90 = at the person's left.
+
+    Measured about world Z (up) from the body's facing (:func:`datagen.rigs.body_facing` of the
+    hips) to the horizontal direction from the pelvis to the camera centre, anticlockwise seen
+    from above (the convention of :func:`datagen.rigs.external_camera`).
+    """
+    from datagen.rigs import body_facing
+
+    names = list(joint_names)
+    J = np.asarray(joints_world, dtype=np.float64)
+    T = np.asarray(world_to_camera, dtype=np.float64)
+    centre = -T[:3, :3].T @ T[:3, 3]
+    f = body_facing(J[names.index("l_hip")], J[names.index("r_hip")])
+    d = centre - J[names.index("pelvis")]
+    d[2] = 0.0
+    ang = math.degrees(math.atan2(f[0] * d[1] - f[1] * d[0], float(f @ d)))
+    return ang % 360.0
+
+
+def view_class_of_azimuth(azimuth_deg: float, n_views: int = data.N_VIEWS) -> int:
+    """Nearest view class of an azimuth (degrees)."""
+    return round(azimuth_deg / (360.0 / n_views)) % n_views
+
+
+def padded_box(joints_2d: np.ndarray, width: int, height: int, pad: float = 0.2) -> tuple[float, float, float, float]:
+    """Bounding box of 2D joints (pixels) grown by ``pad`` times its larger side on every side, clipped to the image."""
+    p = np.asarray(joints_2d, dtype=np.float64)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    g = pad * float(max(hi - lo))
+    return (max(-0.5, lo[0] - g), max(-0.5, lo[1] - g), min(width - 0.5, hi[0] + g), min(height - 0.5, hi[1] + g))
+
+
+def _pinhole_of(sample: dict[str, Any]) -> dict[str, Any]:
+    fx, fy, cx, cy = (float(v) for v in sample["intrinsics"][:4])
+    W, H = (int(v) for v in sample["image_size"])
+    return {"model": "pinhole", "fx": fx, "fy": fy, "cx": cx, "cy": cy, "width": W, "height": H}
+
+
+def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[str] = (),
+                     front_end_dir: str | Path | None = None, max_samples: int | None = None,
+                     progress: Progress | None = None) -> tuple[list[SettingResult], list[str]]:
+    """The rendered dataset at ``root`` with ground-truth 2D and through each front end; also notes.
+
+    Only pinhole samples are used (the 3D stage needs a pinhole camera). The ground truth is the
+    label's 3D joints in the camera frame mapped to HumanEva-15 by :class:`pipeline.data.PoseDataset`.
+    ``front_end_dir``: folder with the part detector and pictorial model
+    (:func:`pipeline.selfocc.frontend.load_front_end`). Returns the results and notes (front
+    ends skipped and why).
+    """
+    from pipeline.data import PoseDataset
+
+    ds = PoseDataset(root, joint_set=data.JOINT_SET, load_images=bool(front_ends))
+    if list(ds.joint_names) != list(model.joint_names_):
+        raise ValueError(f"{root}: joint set {ds.joint_names} differs from the model's {model.joint_names_}")
+    notes: list[str] = []
+    runners: dict[str, Callable[[np.ndarray, tuple[float, float, float, float]], Any]] = {}
+    if front_ends:
+        try:
+            from . import frontend
+        except ImportError as exc:
+            notes.append(f"front ends {list(front_ends)} skipped: pipeline.selfocc.frontend is not available ({exc})")
+            frontend = None
+        if frontend is not None:
+            loaded: tuple[Any, Any] | None = None
+            for fe in front_ends:
+                if fe == "mediapipe":
+                    try:
+                        import mediapipe  # noqa: F401
+                    except ImportError:
+                        notes.append("front end 'mediapipe' skipped: mediapipe is not installed in this environment")
+                        continue
+                    runners[fe] = lambda rgb, box, fe=fe: frontend.detect_2d(rgb, fe, box=box)
+                    continue
+                if loaded is None:
+                    try:
+                        loaded = frontend.load_front_end(front_end_dir)
+                    except (FileNotFoundError, ValueError, OSError) as exc:
+                        notes.append(f"front ends 'parts', 'parts+selfocc' skipped: {exc}")
+                        loaded = (None, None)
+                if loaded[0] is None:
+                    continue
+                det, pic = loaded
+                runners[fe] = lambda rgb, box, fe=fe, det=det, pic=pic: frontend.detect_2d(
+                    rgb, fe, box=box, detector=det, pictorial=pic)
+    settings = ["gt2d", *runners]
+    rows: dict[str, list[tuple]] = {s: [] for s in settings}
+    fails: dict[str, list[str]] = {s: [] for s in settings}
+    low = dict.fromkeys(settings, 0)
+    n = len(ds) if max_samples is None else min(len(ds), max_samples)
+    used = 0
+    body_lengths: dict[str, list[np.ndarray]] = {}
+    for idx in range(n):
+        s = ds[idx]
+        if s["camera_model"] != "pinhole":
+            continue
+        used += 1
+        label = ds.label(idx)
+        gt = s["joints_3d_cam"].numpy().astype(np.float64)
+        T = np.asarray(label["camera"]["world_to_camera"], dtype=np.float64)
+        world = (gt - T[:3, 3]) @ T[:3, :3]  # camera -> world
+        vtrue = view_class_of_azimuth(view_azimuth_deg(world, T, ds.joint_names), model.n_views_)
+        body = str((label.get("body") or {}).get("kind", "?"))
+        b = model.bones_
+        body_lengths.setdefault(body, []).append(np.linalg.norm(gt[b[:, 1]] - gt[b[:, 0]], axis=1))
+        cam = _pinhole_of(s)
+        gt2d = s["joints_2d"].numpy().astype(np.float64)
+        W, H = cam["width"], cam["height"]
+        rgb = None
+        if runners:
+            rgb = (s["image"].numpy().transpose(1, 2, 0) * 255.0).round().clip(0, 255).astype(np.uint8)
+        box = padded_box(gt2d, W, H)
+        if runners:
+            from .part_detector import box_from_joints
+
+            box = box_from_joints(gt2d)  # the padding the part detector was trained with
+        for setting in settings:
+            t0 = time.perf_counter()
+            if setting == "gt2d":
+                px = gt2d
+            else:
+                try:
+                    det = runners[setting](rgb, box)
+                except (ValueError, RuntimeError) as exc:
+                    fails[setting].append(f"{s['id']}: front end failed: {exc}")
+                    continue
+                if det is None:
+                    fails[setting].append(f"{s['id']}: front end found no person")
+                    continue
+                px = np.asarray(det.joints_2d, dtype=np.float64)
+                low[setting] += int(bool(det.low_confidence))
+                if not np.all(np.isfinite(px)):
+                    fails[setting].append(f"{s['id']}: {int((~np.isfinite(px).all(axis=1)).sum())} joints not "
+                                          f"placed ({det.reason})")
+                    continue
+            t1 = time.perf_counter()
+            try:
+                est = model.estimate(px, cam)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                fails[setting].append(f"{s['id']}: 3D stage: {exc}")
+                continue
+            t2 = time.perf_counter()
+            e, ea = _errors(est.joints_3d_cam, gt)
+            rows[setting].append((e, ea, vtrue, est.view, t2 - t1, t2 - t0, body))
+        if progress is not None and (used % 10 == 0):
+            progress(f"  {root}: {used} samples")
+    names = list(ds.joint_names)
+    for body, ls in sorted(body_lengths.items()):
+        mean = np.mean(ls, axis=0)
+        rel = mean / model.model_lengths_
+        worst = np.argsort(-np.abs(np.log(rel)))[:3]
+        diffs = ", ".join(f"{names[model.bones_[k, 0]]}-{names[model.bones_[k, 1]]} {mean[k]:.3f} m vs "
+                          f"{model.model_lengths_[k]:.3f} m" for k in worst)
+        notes.append(f"body '{body}' ({len(ls)} samples): largest bone-length differences from the 3D model's "
+                     f"CMU mean: {diffs}")
+    name = Path(root).name
+    out = []
+    for setting in settings:
+        desc = ("rendered images, labelled 2D joints (ground truth) as input" if setting == "gt2d" else
+                f"rendered images, 2D from front end '{setting}' (box: labelled joints' bbox, padded as in "
+                "training, part_detector.box_from_joints)")
+        short = "labelled 2D (ground truth)" if setting == "gt2d" else f"front end {setting}"
+        out.append(_result(f"render_{setting}", desc, f"{name} ({used} pinhole renders of held-out clips)",
+                           list(ds.joint_names), rows[setting], fails[setting], low[setting], model.n_views_, short))
+    return out, notes
+
+
+# --------------------------------------------------------------------------- report
+
+_CSV_FIELDS = ("setting", "test_set", "n", "failures", "low_confidence", "mpjpe_mm", "mpjpe_std_mm", "aligned_mm",
+               "aligned_std_mm", "view_exact", "view_within1", "seconds_3d", "seconds_total", "description")
+_VIEW_FIELDS = ("setting", "view", "azimuth_deg", "n", "mpjpe_mm", "aligned_mm", "view_exact", "view_within1")
+
+
+def _csv_text(rows: list[dict[str, Any]], fields: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in r.items() if k in fields})
+    return buf.getvalue()
+
+
+def _write_text(path: Path, text: str) -> Path:
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def per_joint_chart(results: Sequence[SettingResult], width: int = 1400, height: int = 640) -> np.ndarray:
+    """``(H, W, 3)`` uint8 RGB bar chart: aligned per-joint MPJPE (mm) of each setting (cv2 drawing)."""
+    import cv2
+
+    res = [r for r in results if r.n]
+    img = np.full((height, width, 3), 255, np.uint8)
+    if not res:
+        return img
+    names = res[0].joint_names
+    vals = np.stack([r.err_aligned.mean(axis=0) for r in res])
+    top = float(np.ceil(max(vals.max(), 1.0) / 50.0) * 50.0)
+    left, right, up, bottom = 80, 300, 50, 130
+    pw, ph = width - left - right, height - up - bottom
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(img, "Per-joint MPJPE after rigid alignment (mm), estimator A", (left, 30), font, 0.7, (0, 0, 0), 2,
+                cv2.LINE_AA)
+    for k in range(6):
+        y = up + ph - round(ph * k / 5)
+        cv2.line(img, (left, y), (left + pw, y), (220, 220, 220), 1)
+        cv2.putText(img, f"{top * k / 5:.0f}", (left - 50, y + 5), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.line(img, (left, up), (left, up + ph), (0, 0, 0), 1)
+    cv2.line(img, (left, up + ph), (left + pw, up + ph), (0, 0, 0), 1)
+    label = "MPJPE (mm)"
+    (tw, _), _ = cv2.getTextSize(label, font, 0.5, 1)
+    tmp = np.full((20, tw + 4, 3), 255, np.uint8)
+    cv2.putText(tmp, label, (2, 15), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    rot = np.ascontiguousarray(np.rot90(tmp))
+    y0 = up + ph // 2 - rot.shape[0] // 2
+    img[y0:y0 + rot.shape[0], 5:5 + rot.shape[1]] = rot
+    hsv = np.array([[[int(170 * i / max(1, len(res))), 200, 210] for i in range(len(res))]], np.uint8)
+    colours = [tuple(int(c) for c in row) for row in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]]
+    group = pw / len(names)
+    bw = max(1, int(group * 0.8 / len(res)))
+    for j, name in enumerate(names):
+        gx = left + int(j * group + group * 0.1)
+        for s in range(len(res)):
+            h = round(ph * min(vals[s, j], top) / top)
+            x = gx + s * bw
+            cv2.rectangle(img, (x, up + ph - h), (x + bw - 1, up + ph), colours[s], -1)
+        tmp = np.full((18, 100, 3), 255, np.uint8)
+        (nw, _), _ = cv2.getTextSize(name, font, 0.42, 1)
+        cv2.putText(tmp, name, (max(0, 98 - nw), 13), font, 0.42, (0, 0, 0), 1, cv2.LINE_AA)  # ends at the axis
+        rot = np.ascontiguousarray(np.rot90(tmp))
+        cx = left + int((j + 0.5) * group) - rot.shape[1] // 2
+        img[up + ph + 5:up + ph + 5 + rot.shape[0], cx:cx + rot.shape[1]] = rot
+    cv2.putText(img, "joint", (left + pw // 2 - 20, height - 4), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    for s, r in enumerate(res):
+        y = up + 10 + 24 * s
+        cv2.rectangle(img, (left + pw + 15, y - 10), (left + pw + 30, y + 4), colours[s], -1)
+        cv2.putText(img, f"{r.name} ({r.summary()['aligned_mm']:.0f})", (left + pw + 36, y + 3), font, 0.42,
+                    (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def _fmt(v: float, digits: int = 1) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], notes: Sequence[str] = ()) -> str:
+    """The text of ``report.md``."""
+    lines = ["# Estimator A (paper A, self-occlusion monocular 3D pose): evaluation", "",
+             f"Model: `{meta.get('checkpoint', '?')}` ({meta.get('model_summary', '')}). "
+             f"Command: `{meta.get('command', '')}`.", "",
+             "MPJPE in millimetres, mean (standard deviation over images); *absolute* = in the camera frame, no "
+             "alignment; *aligned* = after a rigid alignment (rotation + translation, Procrustes) to the ground "
+             "truth. Seconds per image on this machine's CPU (2 cores, shared).", "",
+             "| setting | test set | n | failed | MPJPE abs. (mm) | MPJPE aligned (mm) | view exact | view +-1 | "
+             "s/img 3D | s/img total |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        s = r.summary()
+        lines.append(f"| {r.name} | {s['test_set']} | {s['n']} | {s['failures']} | {_fmt(s['mpjpe_mm'])} "
+                     f"({_fmt(s['mpjpe_std_mm'])}) | {_fmt(s['aligned_mm'])} ({_fmt(s['aligned_std_mm'])}) | "
+                     f"{_fmt(s['view_exact'], 2)} | {_fmt(s['view_within1'], 2)} | {_fmt(s['seconds_3d'], 3)} | "
+                     f"{_fmt(s['seconds_total'], 3)} |")
+    lines += ["", "Settings:", ""]
+    for r in results:
+        lines.append(f"* `{r.name}`: {r.description}" + (f"; {r.low_confidence} flagged low-confidence by the "
+                                                          "front end" if r.low_confidence else ""))
+    p = PAPER_A
+    lines += ["", "## Side by side with paper A", "",
+              "| | test data | 2D input | error (mm) | s/img |", "|---|---|---|---|---|",
+              f"| paper A, Table 2 | HumanEva-I walking S1 / S2 / S3 | their front end (HOG parts) | "
+              f"{' / '.join(f'{v:.1f}' for v in p['table2_walking_mm'])} | ~{p['seconds_per_image']:.0f} (incl. 2D) |",
+              f"| paper A, Table 2 | HumanEva-I jogging S1 / S2 / S3 | their front end (HOG parts) | "
+              f"{' / '.join(f'{v:.1f}' for v in p['table2_jogging_mm'])} | |",
+              f"| paper A, sec. 4.2 text | HumanEva-I | their front end (HOG parts) | ~{p['raw_error_mm']:.0f} raw, "
+              f"~{p['aligned_error_mm']:.0f} aligned | |"]
+    for r in results:
+        s = r.summary()
+        if s["n"]:
+            where = "held-out CMU, 16 views" if r.name.startswith("mocap") else s["test_set"].split(" (")[0] + \
+                " renders"
+            lines.append(f"| ours `{r.name}` | {where} | {r.short} | {_fmt(s['mpjpe_mm'])} abs., "
+                         f"{_fmt(s['aligned_mm'])} aligned | {_fmt(s['seconds_total'], 3)} |")
+    lines += ["", "Our test set differs from the paper's: HumanEva-I is not available here, so the numbers above "
+              "are on CMU clips held out of training (" + ", ".join(data.HELD_OUT_CLIPS) + ") — either projected "
+              "exactly into the 16 training views (level camera, 5 m, f = 1000 px) or rendered by PoseSynth "
+              "(external pinhole cameras with elevation -5..25 deg and roll -5..5 deg, which the 3D stage's "
+              "level-camera assumption does not model). The paper's Table 2 states its values are absolute "
+              "errors, while its text gives ~200 mm raw and ~90 mm after rigid alignment; compare our aligned "
+              "column with 75-100 mm. Paper A's ~60 s per image includes its 2D front end (HOG pictorial "
+              "structures in MATLAB).", ""]
+    groups = [row for r in results for row in r.per_group()]
+    if groups:
+        lines += ["## Rendered samples per body", "",
+                  "The labels' joints are the rendered body's rig joints, whose proportions can differ from the "
+                  "CMU skeletons the 3D stage was trained on (see the notes for the largest bone-length "
+                  "differences), one cause of the gap between rendered and mocap settings.", "",
+                  "| setting | body | n | MPJPE abs. (mm) | MPJPE aligned (mm) |", "|---|---|---|---|---|"]
+        lines += [f"| {g['setting']} | {g['group']} | {g['n']} | {g['mpjpe_mm']:.1f} | {g['aligned_mm']:.1f} |"
+                  for g in groups]
+        lines.append("")
+    per_view = [row for r in results for row in r.per_view()]
+    if per_view:
+        lines += ["## Per true view class", "",
+                  "View class v = camera azimuth v x 22.5 deg around the person (0 = in front, 90 = at the person's "
+                  "left). Aligned MPJPE (mm) / share of images whose view class was estimated exactly.", ""]
+        names = [r.name for r in results if r.per_view()]
+        lines.append("| view | azimuth | " + " | ".join(names) + " |")
+        lines.append("|---|---|" + "---|" * len(names))
+        for v in range(results[0].n_views):
+            cells = []
+            for r in results:
+                if not r.per_view():
+                    continue
+                row = next((x for x in r.per_view() if x["view"] == v), None)
+                cells.append("-" if row is None else f"{row['aligned_mm']:.0f} / {row['view_exact']:.2f} "
+                             f"(n={row['n']})")
+            lines.append(f"| {v} | {v * 360.0 / results[0].n_views:.1f} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if any(r.n for r in results):
+        lines += ["## Per joint", "", "![per-joint aligned MPJPE](per_joint.png)", "",
+                  "| joint | " + " | ".join(r.name for r in results if r.n) + " |",
+                  "|---|" + "---|" * sum(1 for r in results if r.n)]
+        first = next(r for r in results if r.n)
+        for j, name in enumerate(first.joint_names):
+            lines.append(f"| {name} | " + " | ".join(f"{r.err_aligned[:, j].mean():.0f}" for r in results if r.n)
+                         + " |")
+        lines.append("")
+    fails = [(r.name, f) for r in results for f in r.failures]
+    if notes or fails:
+        lines += ["## Notes", ""]
+        lines += [f"* {n}" for n in notes]
+        for name, f in fails[:20]:
+            lines.append(f"* `{name}` no result: {f}")
+        if len(fails) > 20:
+            lines.append(f"* ... and {len(fails) - 20} more images without a result")
+        lines.append("")
+    lines += ["Files: `results.csv` (one row per setting), `per_view.csv` (per true view class), `per_joint.png`.", ""]
+    return "\n".join(lines)
+
+
+def write_report(results: Sequence[SettingResult], out_dir: str | Path, meta: dict[str, Any],
+                 notes: Sequence[str] = ()) -> list[Path]:
+    """Write ``report.md``, ``results.csv``, ``per_view.csv`` and ``per_joint.png`` to ``out_dir`` (atomically)."""
+    import cv2
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [
+        _write_text(out / "results.csv", _csv_text([r.summary() for r in results], _CSV_FIELDS)),
+        _write_text(out / "per_view.csv", _csv_text([row for r in results for row in r.per_view()], _VIEW_FIELDS)),
+    ]
+    chart = per_joint_chart(results)
+
+    def write_png(tmp: Path) -> None:
+        if not cv2.imwrite(str(tmp), chart[:, :, ::-1]):
+            raise OSError(f"cannot write {tmp}")
+
+    paths.append(atomic_write(out / "per_joint.png", write_png))
+    paths.append(_write_text(out / "report.md", report_markdown(results, meta, notes)))
+    return paths
+
+
+__all__ = [
+    "PAPER_A",
+    "SettingResult",
+    "evaluate_dataset",
+    "evaluate_mocap",
+    "heldout_view_set",
+    "padded_box",
+    "per_joint_chart",
+    "report_markdown",
+    "view_azimuth_deg",
+    "view_class_of_azimuth",
+    "write_report",
+]

@@ -125,7 +125,7 @@ class Recipe:
     window: int = 7
     pretrain_steps: int = 2500
     pretrain_batch: int = 64
-    image_steps: int = 2000
+    image_steps: int = 1000
     image_batch: int = 16
     image_lr: float = 1e-3
     head_steps: int = 800
@@ -485,8 +485,8 @@ def write_report(report: Path, results: dict[str, Any]) -> None:
         f"* Recipe (CPU-sized): {results['recipe_text']}.",
         f"* Image branch 2D error on the test renders: {results['detect_px_test']:.2f} px of the "
         f"{results['recipe']['image_size']} px input (training renders: {results['detect_px_train']:.2f} px).",
-        f"* Wall time of this run on this machine: {results['seconds']:.0f} s (stages skipped on a rerun "
-        "are not counted again).",
+        f"* Wall time of the invocation that wrote this report: {results['seconds']:.0f} s (stages already "
+        "done are skipped; the times of the training stages are in docs/fisheye_estimator.md).",
         "",
         "## MPJPE side by side with paper B",
         "",
@@ -544,9 +544,11 @@ def write_report(report: Path, results: dict[str, Any]) -> None:
 LIMITS = (
     "Paper B trains a ResNet-50 at 256 x 256 on the modified xR-EgoPose (about 380k images of many bodies "
     "and scenes) with an ImageNet-initialised backbone on a GPU. This checkpoint was trained on one 2-core "
-    "CPU: a ResNet-18 from scratch (no pre-trained weights can be downloaded here) at 128 x 128 on a few "
-    "hundred renders of one body, so the image branch's 2D detections dominate the error (compare the "
-    "ground-truth-2D column, which isolates the lifting, itself pre-trained on mocap only). The test set is "
+    "CPU: a ResNet-18 from scratch (no pre-trained weights can be downloaded here) at 128 x 128 on {train_samples} "
+    "renders of one body, so the image branch overfits (its 2D error is a few pixels on the training renders "
+    "and several times that on the test renders, see above) and its 2D detections dominate the error: compare the "
+    "ground-truth-2D column, which isolates the lifting (pre-trained on mocap only; the MakeHuman test body's "
+    "proportions differ from the CMU skeletons and the mannequin). The test set is "
     "small (tens of images of three held-out clips on an unseen body), so differences of a few mm between "
     "settings are within its noise; the paper's ablation gap (78.6 vs 67.7 mm) is measured on a far larger "
     "test set."
@@ -599,7 +601,7 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
                         f"{r.head_steps} steps x {r.head_batch} (lr {r.head_lr:g})"),
         "detect_px_train": detection_error_px(train_pool, cache_train),
         "detect_px_test": detection_error_px(test_pool, cache_test),
-        "seconds": time.perf_counter() - t0, "limits": LIMITS,
+        "seconds": time.perf_counter() - t0, "limits": LIMITS.format(train_samples=len(train_pool["id"])),
         "command": (f"python -m pipeline.fisheye.experiment --train {train_dir} --test {test_dir} --work {work} "
                     f"--checkpoint {checkpoint} --report {report}"),
     })

@@ -2,7 +2,8 @@
 
 Each estimator brings its own options; ``python -m pipeline train --estimator fisheye -h``
 lists them. Estimator B (``fisheye``, paper B) is :mod:`pipeline.fisheye`; estimator A
-(``selfocc``, paper A) is being built and reports so.
+(``selfocc``, paper A) is :mod:`pipeline.selfocc`. Without ``--checkpoint`` both use the
+shipped models (:mod:`pipeline.models`).
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ for env in bpy50 bpy42; do
     "$tmp/venv/bin/python" -m pip install -q -r "$tmp/deps.in"
     "$tmp/venv/bin/python" -m pip install -q --no-deps -r "$tmp/nodeps.in"
     { echo "# Locked environment ($env): complete, installed with pip --no-deps. Regenerate with scripts/lock.sh."
-      "$tmp/venv/bin/pip" freeze; } \
-        > "requirements/lock-$env.txt"
+      "$tmp/venv/bin/pip" freeze --all | grep -v "^pip=="; } \
+        > "requirements/lock-$env.txt"  # --all: setuptools too (torch requires >= 77; a new venv has 65)
     rm -rf "$tmp"
     echo "wrote requirements/lock-$env.txt"
 done

@@ -72,10 +72,17 @@ def _train_config(args: argparse.Namespace, kind: str) -> TrainConfig:
                        seed=args.seed, save_every=args.save_every)
 
 
-def _pose_dataset(root: str, test_clips: Sequence[str] | None, split: str, images: bool) -> Any:
+def _pose_dataset(root: str, test_clips: Sequence[str] | None, split: str, images: bool,
+                  image_size: tuple[int, int] | None = None) -> Any:
+    """The dataset (xR-EgoPose 16 joints), letterboxed to ``image_size`` (the model input) when given."""
+    from functools import partial
+
     from pipeline.data import PoseDataset, split_by_clip
 
-    ds = PoseDataset(root, joint_set="xr_egopose16", load_images=images)
+    from .estimate import sample_to_input
+
+    transform = partial(sample_to_input, image_size=tuple(image_size)) if image_size is not None else None
+    ds = PoseDataset(root, joint_set="xr_egopose16", load_images=images, transform=transform)
     if not test_clips:
         return ds
     train_set, test_set = split_by_clip(ds, test_clips)
@@ -94,7 +101,7 @@ def run_train(args: argparse.Namespace) -> int:
             source = StepLoader(pairs, config.batch_size, num_workers=args.workers)
             model = None
         else:
-            ds = _pose_dataset(args.data, args.test_clips, "train", images=True)
+            ds = _pose_dataset(args.data, args.test_clips, "train", images=True, image_size=config.model.image_size)
             source = StepLoader(ds, config.batch_size, num_workers=args.workers, shuffle=True, seed=config.seed)
             model = None
             if args.init_lifting is not None and args.resume is None:
@@ -151,7 +158,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
             ds = MocapPairs("test", held_out=held, length=args.samples, seed=args.seed,
                             sampler=FisheyeSampler(W, H, fov_deg=model.config.fov_deg))
         else:
-            ds = _pose_dataset(args.data, args.test_clips, "test", images=data.kind == "full")
+            ds = _pose_dataset(args.data, args.test_clips, "test", images=data.kind == "full",
+                               image_size=model.config.image_size)
         loader = torch.utils.data.DataLoader(ds, batch_size=args.batch_size, num_workers=args.workers)
         metrics = evaluate(model, loader)
     except (CheckpointError, FileNotFoundError, ValueError) as exc:
@@ -161,6 +169,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
           f"(reprojection {metrics['reproj_px']:.2f} px)")
     for name, v in metrics["per_joint_mm"].items():
         print(f"  {name:14s} {v:7.1f} mm")
+    for clip, v in metrics.get("per_clip_mm", {}).items():
+        print(f"  clip {clip:20s} {v:7.1f} mm")
     if args.json is not None:
         atomic_write_json(args.json, {"checkpoint": str(args.checkpoint), "data": str(args.data), **metrics})
     return 0

@@ -56,6 +56,32 @@ def letterbox(rgb: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, float
     return padded, s, pad_x, pad_y
 
 
+def sample_to_input(sample: dict[str, Any], image_size: tuple[int, int]) -> dict[str, Any]:
+    """A :class:`pipeline.data.PoseDataset` sample letterboxed to the network input (``PoseDataset(transform=...)``).
+
+    The image goes through :func:`letterbox`; ``joints_2d``, ``intrinsics`` (fx, fy, cx, cy) and
+    ``image_size`` follow the same mapping; 3D labels and distortion are unchanged.
+    """
+    out = dict(sample)
+    W, H = (int(v) for v in sample["image_size"])
+    if (W, H) == tuple(image_size):
+        return out
+    if "image" in sample:
+        rgb = (sample["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+        boxed, s, px, py = letterbox(rgb, image_size)
+        out["image"] = torch.from_numpy(np.ascontiguousarray(boxed.transpose(2, 0, 1))).float() / 255.0
+    else:
+        _, s, px, py = letterbox(np.zeros((H, W, 3), np.uint8), image_size)
+    pad = torch.tensor([px, py], dtype=sample["joints_2d"].dtype)
+    out["joints_2d"] = (sample["joints_2d"] + pad + 0.5) * s - 0.5
+    intr = sample["intrinsics"].clone()
+    intr[0:2] *= s
+    intr[2:4] = (intr[2:4] + pad.to(intr.dtype) + 0.5) * s - 0.5
+    out["intrinsics"] = intr
+    out["image_size"] = torch.tensor(list(image_size), dtype=sample["image_size"].dtype)
+    return out
+
+
 @torch.no_grad()
 def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = None,
                    camera: dict[str, Any] | None = None, confidence_threshold: float = 0.0) -> dict[str, Any]:
@@ -120,4 +146,4 @@ def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = N
     }
 
 
-__all__ = ["confidence_threshold", "estimate_image", "letterbox"]
+__all__ = ["confidence_threshold", "estimate_image", "letterbox", "sample_to_input"]

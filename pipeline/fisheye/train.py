@@ -665,7 +665,9 @@ def evaluate(model: nn.Module, batches: Iterable[Batch], joint_names: Sequence[s
     Returns a dict: ``mpjpe_mm`` (mean over samples and joints of the 3D Euclidean error),
     ``per_joint_mm`` ({joint name: mm}), ``samples``, ``reproj_px`` (mean L2 pixel error of the
     prediction projected with its own calibration, over joints with visibility > 0) and
-    ``calib_abs_error`` ({f, cx, cy: pixels; k1, k2}) when the batches carry ``intrinsics``.
+    ``calib_abs_error`` ({f, cx, cy: pixels; k1, k2}) when the batches carry ``intrinsics``, and
+    ``per_clip_mm`` (the motion clip's file stem, e.g. "09_06-run", -> mm: the per-motion-category
+    breakdown) when they carry ``clip``.
     """
     was_training = model.training
     model.eval()
@@ -676,6 +678,8 @@ def evaluate(model: nn.Module, batches: Iterable[Batch], joint_names: Sequence[s
     reproj_sum, reproj_n = 0.0, 0
     calib_sum = torch.zeros(len(CALIB_NAMES), dtype=torch.float64)
     calib_n = 0
+    clip_sum: dict[str, float] = {}
+    clip_n: dict[str, int] = {}
     for b, batch in enumerate(batches):
         if max_batches is not None and b >= max_batches:
             break
@@ -684,6 +688,10 @@ def evaluate(model: nn.Module, batches: Iterable[Batch], joint_names: Sequence[s
         err = (out["joints_3d"] - batch["joints_3d_cam"].to(out["joints_3d"].dtype)).norm(dim=-1) * 1000.0
         sum_joint += err.double().sum(dim=0).cpu()
         n += err.shape[0]
+        for clip, e in zip(batch.get("clip") or [], err.double().mean(dim=1).cpu().tolist(), strict=False):
+            key = Path(str(clip)).stem or "unknown"
+            clip_sum[key] = clip_sum.get(key, 0.0) + e
+            clip_n[key] = clip_n.get(key, 0) + 1
         vis = batch["visibility"] > 0
         uv = project_with_calib(out["joints_3d"], out["calib"])
         d = (uv - batch["joints_2d"].to(uv.dtype)).norm(dim=-1)
@@ -704,6 +712,8 @@ def evaluate(model: nn.Module, batches: Iterable[Batch], joint_names: Sequence[s
         "samples": n,
         "reproj_px": reproj_sum / reproj_n if reproj_n else math.nan,
     }
+    if clip_n:
+        result["per_clip_mm"] = {k: clip_sum[k] / clip_n[k] for k in sorted(clip_n)}
     if calib_n:
         result["calib_abs_error"] = {k: float(v) for k, v in zip(CALIB_NAMES, (calib_sum / calib_n).tolist(),
                                                                    strict=True)}

@@ -559,3 +559,29 @@ def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> No
                 ratio = b["image"][i].mean(dim=0) / pool["image"][src].mean(dim=0).flip(-1).clamp_min(1e-3)
                 assert float(ratio.std()) < 0.2  # the same picture mirrored, up to the photometric jitter
     assert flipped_any
+
+
+@needs_data
+def test_sample_to_input_keeps_projection_exact(tmp_path: Path) -> None:
+    """A dataset sample letterboxed to the model input: its 3D joints through the scaled lens land on its 2D joints."""
+    from datagen.cameras import KannalaBrandt
+    from pipeline.data import PoseDataset
+    from pipeline.fisheye.estimate import sample_to_input
+    from tests.fixtures_dataset import make_synthetic_dataset
+
+    root = make_synthetic_dataset(tmp_path / "ds", n=6, width=96, height=64)
+    ds = PoseDataset(root, joint_set="xr_egopose16")
+    checked = 0
+    for i in range(len(ds)):
+        s = ds[i]
+        if s["camera_model"] != "kannala_brandt":
+            continue
+        out = sample_to_input(s, (128, 128))
+        assert out["image"].shape == (3, 128, 128) and out["image_size"].tolist() == [128, 128]
+        fx, fy, cx, cy, *k = out["intrinsics"].double().tolist()
+        cam = KannalaBrandt(fx=fx, fy=fy, cx=cx, cy=cy, k=tuple(k), width=128, height=128)
+        uv = np.asarray(cam.project(out["joints_3d_cam"].double().numpy()))
+        assert np.abs(uv - out["joints_2d"].double().numpy()).max() < 1e-3
+        assert fx == pytest.approx(s["intrinsics"][0].item() * 128 / 96, rel=1e-6)
+        checked += 1
+    assert checked >= 1

@@ -381,7 +381,7 @@ def test_checkpoint_round_trip_resume_and_errors(pairs: MocapPairs, tmp_path: Pa
     trunc.write_bytes(b"not a checkpoint at all")
     with pytest.raises(CheckpointError, match=r"trunc\.pt.*truncated or corrupt"):
         load_model(trunc)
-    with pytest.raises(CheckpointError, match=r"nothere\.pt: checkpoint file not found"):
+    with pytest.raises(CheckpointError, match=r"nothere\.pt: fisheye checkpoint file not found"):
         load_model(tmp_path / "nothere.pt")
     lonely = tmp_path / "lonely.pt"
     lonely.write_bytes(raw)
@@ -495,7 +495,7 @@ def test_cli_train_evaluate_and_errors(tmp_path: Path, one_thread: None, capsys:
     assert cli_main(["evaluate", "--checkpoint", str(tmp_path / "missing.pt"), "--data", "mocap"]) == 2
     assert cli_main(["train", *common, "--steps", "6", "--resume", str(ckpt), "--backbone", "18"]) == 2
     err = capsys.readouterr().err
-    assert "missing.pt: checkpoint file not found" in err and "cannot resume: architecture differs" in err
+    assert "missing.pt: fisheye checkpoint file not found" in err and "cannot resume: architecture differs" in err
 
 
 @needs_data

@@ -333,7 +333,7 @@ def test_low_confidence_blank_and_tiny_boxes(trained: Path, tmp_path: Path) -> N
         detect_2d(noisy, "hog", detector=detector, pictorial=pictorial)
     with pytest.raises(ValueError, match="load_front_end"):
         detect_2d(noisy, "parts")
-    with pytest.raises(PartDetectorCheckpointError, match=r"part_detector\.pt: part-detector checkpoint not found"):
+    with pytest.raises(PartDetectorCheckpointError, match=r"part_detector\.pt: part-detector checkpoint file"):
         load_front_end(tmp_path)
 
 

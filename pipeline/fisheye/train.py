@@ -23,7 +23,6 @@ or state-dict mismatch with the requested model).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import zlib
@@ -40,6 +39,7 @@ from tqdm import tqdm
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
 from datagen.sampling import sample_seed
+from pipeline.checkpoint_files import read_checkpoint_pair
 
 from .losses import LossWeights, project_with_calib, total_loss
 from .model import (
@@ -537,30 +537,9 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     """Read and validate ``path`` (.pt) and its JSON; raises :class:`CheckpointError` naming the file."""
     path = Path(path)
     jpath = _json_path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: checkpoint file not found")
-    if not jpath.is_file():
-        raise CheckpointError(f"{jpath}: checkpoint config not found (it must sit next to {path.name})")
-    try:
-        meta = json.loads(jpath.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{jpath}: not a readable JSON checkpoint config: {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{jpath}: not a fisheye checkpoint config (format must be {CHECKPOINT_FORMAT!r})")
-    try:
-        state = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, EOFError, UnpicklingError, zip errors...
-        raise CheckpointError(f"{path}: cannot read the checkpoint (truncated or corrupt file?): "
-                              f"{type(exc).__name__}: {exc}") from None
-    required = ("format", "version", "kind", "config", "step", "model")
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a fisheye checkpoint (no format {CHECKPOINT_FORMAT!r})")
-    missing = [k for k in required if k not in state]
-    if missing:
-        raise CheckpointError(f"{path}: checkpoint lacks {missing}")
-    if state["version"] != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {state['version']} is not supported "
-                              f"(this code reads version {CHECKPOINT_VERSION})")
+    meta, state = read_checkpoint_pair(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
+                                       ("format", "version", "kind", "config", "step", "model"), CheckpointError,
+                                       "fisheye", map_location, jpath)
     for key in ("kind", "config"):
         if meta.get(key) != state[key]:
             diff = _dict_diff(meta.get(key), state[key]) if key == "config" else f"{meta.get(key)!r} vs {state[key]!r}"

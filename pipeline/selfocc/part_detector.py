@@ -63,6 +63,7 @@ from tqdm import tqdm
 
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
+from pipeline.checkpoint_files import read_checkpoint_pair
 from pipeline.fisheye.losses import heatmap_loss, heatmap_targets
 from pipeline.fisheye.model import ResNet, deconv_head
 
@@ -504,30 +505,9 @@ def read_part_detector(path: str | Path) -> tuple[PartDetector, dict[str, Any]]:
     """(model, JSON metadata) of a checkpoint; :class:`PartDetectorCheckpointError` naming the file on failure."""
     path = Path(path)
     jpath = _json_path(path)
-    if not path.is_file():
-        raise PartDetectorCheckpointError(f"{path}: part-detector checkpoint not found")
-    if not jpath.is_file():
-        raise PartDetectorCheckpointError(f"{jpath}: checkpoint metadata not found (it must sit next to {path.name})")
-    try:
-        meta = json.loads(jpath.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PartDetectorCheckpointError(f"{jpath}: not readable JSON: {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        raise PartDetectorCheckpointError(f"{jpath}: not a part-detector checkpoint (format must be "
-                                          f"{CHECKPOINT_FORMAT!r})")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # RuntimeError, EOFError, UnpicklingError, zip errors ...
-        raise PartDetectorCheckpointError(f"{path}: cannot read the checkpoint (truncated or corrupt file?): "
-                                          f"{type(exc).__name__}: {exc}") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise PartDetectorCheckpointError(f"{path}: not a part-detector checkpoint (no format {CHECKPOINT_FORMAT!r})")
-    missing = [k for k in ("version", "config", "step", "model") if k not in state]
-    if missing:
-        raise PartDetectorCheckpointError(f"{path}: checkpoint lacks {missing}")
-    if state["version"] != CHECKPOINT_VERSION:
-        raise PartDetectorCheckpointError(f"{path}: checkpoint version {state['version']} is not supported "
-                                          f"(this code reads version {CHECKPOINT_VERSION})")
+    meta, state = read_checkpoint_pair(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
+                                       ("version", "config", "step", "model"), PartDetectorCheckpointError,
+                                       "part-detector", "cpu", jpath)
     for key in ("config", "step"):
         if meta.get(key) != state[key]:
             raise PartDetectorCheckpointError(f"{jpath} does not match {path.name}: {key} differs "

@@ -54,4 +54,14 @@ def read_checkpoint_pair(path: str | Path, fmt: str, version: int, required: Seq
     return meta, state
 
 
-__all__ = ["read_checkpoint_pair"]
+__all__ = ["read_checkpoint_pair", "reject_unknown_fields"]
+
+
+def reject_unknown_fields(cls: type, data: Any) -> None:
+    """Raise ValueError naming ``data``'s keys that are not fields of the dataclass ``cls`` (configs read back)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown field(s) {unknown}; valid: {', '.join(sorted(names))}")

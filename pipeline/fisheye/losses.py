@@ -38,6 +38,7 @@ from typing import Any
 import torch
 
 from datagen.cameras import kannala_brandt_project
+from pipeline.checkpoint_files import reject_unknown_fields
 
 from .model import CalibrationParameterisation
 
@@ -85,10 +86,7 @@ class LossWeights:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LossWeights:
         """Inverse of :meth:`to_dict`; unknown keys raise ValueError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"LossWeights: unknown field(s) {unknown}; valid: {', '.join(sorted(names))}")
+        reject_unknown_fields(cls, data)
         return cls(**data)
 
 

@@ -38,6 +38,7 @@ import torch
 from torch import nn
 
 from datagen.cameras import CameraModelError, FisheyeSampler, check_monotonic, equidistant_focal
+from pipeline.checkpoint_files import reject_unknown_fields
 
 #: Order of the calibration vector ``calib`` (B, 5).
 CALIB_NAMES = ("f", "cx", "cy", "k1", "k2")
@@ -175,10 +176,7 @@ class FisheyeConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FisheyeConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise ValueError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"FisheyeConfig: unknown field(s) {unknown}; valid: {', '.join(sorted(names))}")
+        reject_unknown_fields(cls, data)
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
     def architecture_diff(self, other: FisheyeConfig) -> list[str]:

@@ -39,7 +39,7 @@ from tqdm import tqdm
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
 from datagen.sampling import sample_seed
-from pipeline.checkpoint_files import read_checkpoint_pair
+from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
 
 from .losses import LossWeights, project_with_calib, total_loss
 from .model import (
@@ -119,10 +119,7 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise ValueError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"TrainConfig: unknown field(s) {unknown}; valid: {', '.join(sorted(names))}")
+        reject_unknown_fields(cls, data)
         values = dict(data)
         if "model" in values:
             values["model"] = FisheyeConfig.from_dict(values["model"])

@@ -63,7 +63,7 @@ from tqdm import tqdm
 
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
-from pipeline.checkpoint_files import read_checkpoint_pair
+from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
 from pipeline.fisheye.losses import heatmap_loss, heatmap_targets
 from pipeline.fisheye.model import ResNet, deconv_head
 
@@ -172,10 +172,7 @@ class PartDetectorConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PartDetectorConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise ValueError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"PartDetectorConfig: unknown field(s) {unknown}; valid: {', '.join(sorted(names))}")
+        reject_unknown_fields(cls, data)
         return cls(**data)
 
 

@@ -125,7 +125,7 @@ class Recipe:
     window: int = 7
     pretrain_steps: int = 2500
     pretrain_batch: int = 64
-    image_steps: int = 1000
+    image_steps: int = 1500
     image_batch: int = 16
     image_lr: float = 1e-3
     head_steps: int = 800

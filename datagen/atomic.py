@@ -1,4 +1,4 @@
-"""Atomic file writes: write a temporary file next to the target, fsync, then rename.
+"""Atomic file writes: write a temporary file next to the target, fsync, then rename (and the JSON reader).
 
 A reader (or a resumed run) never sees a half-written file under the final name:
 if the write fails (disk full, permission, interrupt), the temporary file is
@@ -95,3 +95,17 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
     """Write ``obj`` as JSON to ``path`` atomically (NaN/Infinity are refused)."""
     return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+
+def read_json(path: str | Path, error: type[Exception] = ValueError, what: str = "JSON") -> Any:
+    """The parsed JSON file ``path``; a missing or unreadable file raises ``error`` naming it.
+
+    ``what`` says what the file should be in the message ("JSON camera spec", ...).
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: not readable {what} ({exc})") from None

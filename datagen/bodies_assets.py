@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from . import mocap
+from .atomic import read_json
 from .paths import DATA_DIR_ENV
 from .paths import data_dir as default_data_dir
 
@@ -121,14 +122,6 @@ def asset_path(relative: str, data_dir: str | Path | None = None) -> Path:
             f"(pass data_dir= or set {DATA_DIR_ENV}; the files are listed in the data directory's SOURCES.md)"
         )
     return path
-
-
-def _read_json(path: Path) -> Any:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except json.JSONDecodeError as exc:
-        raise BodyAssetError(f"{path}: not valid JSON ({exc})") from exc
 
 
 # --------------------------------------------------------------------------- OBJ
@@ -218,7 +211,7 @@ def read_obj(path: str | Path) -> ObjMesh:
 def read_vertex_groups(path: str | Path) -> dict[str, np.ndarray]:
     """``basemesh_vertex_groups.json``: group name -> sorted vertex indices (the inclusive ranges expanded)."""
     path = Path(path)
-    data = _read_json(path)
+    data = read_json(path, BodyAssetError)
     if not isinstance(data, dict):
         raise BodyAssetError(f"{path}: expected an object of vertex groups")
     out: dict[str, np.ndarray] = {}
@@ -294,7 +287,7 @@ def _placement(path: Path, bone: str, end: str, spec: Any) -> JointPlacement:
 def read_rig(path: str | Path) -> list[RigBone]:
     """Read an MPFB JSON rig; bones come parents first (file order among siblings)."""
     path = Path(path)
-    data = _read_json(path)
+    data = read_json(path, BodyAssetError)
     bones_data = data.get("bones", data) if isinstance(data, dict) else None
     if not isinstance(bones_data, dict) or not bones_data:
         raise BodyAssetError(f"{path}: expected an object of bones")
@@ -333,7 +326,7 @@ def read_rig(path: str | Path) -> list[RigBone]:
 def read_weights(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """MPFB weights file: bone -> (vertex indices (int64), weights (float64)), as stored (not normalised)."""
     path = Path(path)
-    data = _read_json(path)
+    data = read_json(path, BodyAssetError)
     weights = data.get("weights") if isinstance(data, dict) else None
     if not isinstance(weights, dict):
         raise BodyAssetError(f"{path}: expected {{'weights': {{bone: [[vertex, weight], ...]}}}}")
@@ -352,7 +345,7 @@ def read_pose(path: str | Path) -> dict[str, tuple[float, float, float]]:
     :class:`BodyAssetError`, as do translations (the cmu_mb T-pose has none).
     """
     path = Path(path)
-    data = _read_json(path)
+    data = read_json(path, BodyAssetError)
     rot = data.get("bone_rotations") if isinstance(data, dict) else None
     if not isinstance(rot, dict):
         raise BodyAssetError(f"{path}: expected a 'bone_rotations' object")

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from datagen.atomic import read_json
 from pipeline.models import default_checkpoint
 
 from . import data
@@ -307,12 +308,7 @@ def default_camera(width: int, height: int, hfov_deg: float = DEFAULT_HFOV_DEG) 
 def _read_camera(path: Path, width: int, height: int) -> dict[str, Any]:
     from datagen.cameras import CameraModelError, from_dict
 
-    try:
-        spec = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CliError(f"--camera {path}: file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CliError(f"--camera {path}: not a readable JSON camera spec ({exc})") from None
+    spec = read_json(path, CliError, "JSON camera spec (--camera)")
     if not isinstance(spec, dict):
         raise CliError(f"--camera {path}: must be a JSON object (a datagen.cameras spec)")
     spec = dict(spec)
@@ -342,12 +338,7 @@ def read_joints_2d(path: Path, joint_names: Sequence[str]) -> tuple[np.ndarray, 
     Accepted: ``{"joints_2d": [[u, v] | null, ...], "scores": [...], "joint_names": [...]}`` (an
     estimate or a label works), or a bare ``[[u, v], ...]`` list in ``joint_names`` order.
     """
-    try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CliError(f"--joints-2d {path}: file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CliError(f"--joints-2d {path}: not readable JSON ({exc})") from None
+    obj = read_json(path, CliError, "JSON (--joints-2d)")
     if isinstance(obj, list):
         obj = {"joints_2d": obj}
     if not isinstance(obj, dict) or "joints_2d" not in obj:

@@ -34,7 +34,6 @@ Run ``python -m pipeline.selfocc.photos --front-end mediapipe`` for the PCK tabl
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -45,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from datagen.atomic import read_json
 from datagen.paths import data_path
 from pipeline.selfocc.frontend_types import Detection2D
 from pipeline.selfocc.pck import HUMANEVA15, group_pck, pck_table_markdown, write_pck_csv
@@ -132,14 +132,6 @@ def _torso(joints: np.ndarray, visible: np.ndarray) -> float:
     return float(np.linalg.norm(joints[t] - joints[p]))
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
-
-
 def load_coco(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
               skipped: list[dict[str, Any]] | None = None) -> list[PhotoPerson]:
     """Read COCO person keypoints and map them to HumanEva-15.
@@ -155,7 +147,7 @@ def load_coco(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
         The kept persons, in annotation order.
     """
     path = Path(path) if path is not None else data_path("images/coco/test_coco.json")
-    data = _read_json(path)
+    data = read_json(path, ValueError)
     for key in ("images", "annotations", "categories"):
         if key not in data:
             raise ValueError(f"{path}: COCO json has no {key!r} field")
@@ -202,7 +194,7 @@ def load_mpii(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
     ``data_path("images/mpii/test_mpii.json")``).
     """
     path = Path(path) if path is not None else data_path("images/mpii/test_mpii.json")
-    data = _read_json(path)
+    data = read_json(path, ValueError)
     if not isinstance(data, list):
         raise ValueError(f"{path}: MPII json must be a list of person records")
     out: list[PhotoPerson] = []

@@ -49,6 +49,7 @@ from datagen.cameras import FisheyeSampler
 from datagen.mocap import load_target
 from datagen.paths import data_path
 
+from .estimate import sample_to_input
 from .losses import LossWeights, total_loss
 from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
 from .model import FisheyeConfig, FisheyePoseNet, lifting_inputs
@@ -148,11 +149,6 @@ class Recipe:
 # --------------------------------------------------------------------------- data
 
 
-def _scale_pixels(uv: torch.Tensor, s: float) -> torch.Tensor:
-    """Pixel coordinates (OpenCV convention) of an image resized by ``s``: (u + 0.5) s - 0.5."""
-    return (uv + 0.5) * s - 0.5
-
-
 def load_pool(root: str | Path, size: int, progress: bool = True) -> dict[str, Any]:
     """A whole dataset as one batch dict, images resized to ``size`` x ``size`` (2D and intrinsics scaled).
 
@@ -170,18 +166,12 @@ def load_pool(root: str | Path, size: int, progress: bool = True) -> dict[str, A
         W, H = (int(v) for v in s["image_size"])
         if W != H:
             raise ValueError(f"{root}: sample {s['id']} is {W}x{H}; the recipe needs square images")
-        k = size / W
-        rgb = (s["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-        rgb = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR)
+        net = sample_to_input(s, (size, size))  # resize; 2D joints and intrinsics follow exactly
         mask = cv2.resize((s["mask"].numpy() > 0).astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST)
-        intr = s["intrinsics"].clone()
-        intr[0:2] *= k
-        intr[2:4] = _scale_pixels(intr[2:4], k)
         cid = clip_id(s["clip"]) if s["clip"] else ""
-        rows.append({"id": s["id"], "image": torch.from_numpy(rgb).permute(2, 0, 1).float() / 255.0,
-                     "joints_2d": _scale_pixels(s["joints_2d"], k), "joints_3d_cam": s["joints_3d_cam"],
-                     "visibility": s["visibility"], "intrinsics": intr,
-                     "image_size": torch.tensor([size, size]), "clip": cid,
+        rows.append({"id": s["id"], "image": net["image"], "joints_2d": net["joints_2d"],
+                     "joints_3d_cam": s["joints_3d_cam"], "visibility": s["visibility"],
+                     "intrinsics": net["intrinsics"], "image_size": net["image_size"], "clip": cid,
                      "person_mask": torch.from_numpy(mask.astype(bool)),
                      "category": f"{cid} ({categories[cid]})" if cid in categories else (cid or "unknown")})
     out: dict[str, Any] = {}

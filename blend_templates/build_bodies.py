@@ -14,15 +14,13 @@ and are never copied; no .blend is committed: bodies are built with this script
 at set-up time or when needed.
 
 Debian's Blender runs the system Python, which has no numpy; the script then
-adds the project's ``.venv`` site-packages (same Python minor version) to
-``sys.path``, as :func:`datagen.blender_process.run_blender` does through
-``PYTHONPATH``.
+uses the project's ``.venv`` site-packages (same Python minor version), and any
+failure exits non-zero (:mod:`datagen.blender.bootstrap`).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,25 +29,6 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 
 #: Kinds built by default (the asset bodies; the mannequin has its own build_mannequin.py).
 DEFAULT_KINDS = ("makehuman", "quaternius")
-
-
-def ensure_import_path() -> None:
-    """Make ``datagen`` and numpy importable when run as a plain Blender script."""
-    if str(REPO_ROOT) not in sys.path:
-        sys.path.insert(0, str(REPO_ROOT))
-    if importlib.util.find_spec("numpy") is None:
-        tag = f"python{sys.version_info.major}.{sys.version_info.minor}"
-        for venv in (".venv", ".venv-bpy42"):
-            site = REPO_ROOT / venv / "lib" / tag / "site-packages"
-            if site.is_dir():
-                sys.path.append(str(site))  # appended: Blender's own bpy stays first
-                break
-        if importlib.util.find_spec("numpy") is None:
-            raise SystemExit(
-                f"{Path(sys.argv[0]).name} needs numpy: put a Python "
-                f"{sys.version_info.major}.{sys.version_info.minor} environment's site-packages on PYTHONPATH "
-                "(datagen.blender_process.run_blender does) or create the project's .venv (scripts/setup.sh)"
-            )
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -67,7 +46,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> list[Path]:
     """Build each kind in an empty scene and save ``OUT/<kind>.blend``; returns the written paths."""
     args = parse_args(argv)
-    ensure_import_path()
     import bpy
 
     from datagen.blender.bodies import body_kinds, build_body
@@ -89,4 +67,7 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
 
 
 if __name__ == "__main__":
-    main()
+    sys.path.insert(0, str(REPO_ROOT))
+    from datagen.blender.bootstrap import run_entry  # finds the project's .venv; failures exit non-zero
+
+    run_entry(main)

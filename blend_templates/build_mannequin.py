@@ -13,9 +13,8 @@ it the average body with the default colours is built. No .blend is committed:
 templates are built with this script.
 
 Debian's Blender runs the system Python, which has no numpy; the script then
-adds the project's ``.venv`` site-packages (same Python minor version) to
-``sys.path``, as :func:`datagen.blender_process.run_blender` does through
-``PYTHONPATH``.
+uses the project's ``.venv`` site-packages (same Python minor version), and any
+failure exits non-zero (:mod:`datagen.blender.bootstrap`).
 """
 
 from __future__ import annotations
@@ -26,10 +25,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from build_bodies import ensure_import_path  # noqa: E402  (one copy of the path set-up for both scripts)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -48,7 +43,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> Path:
     """Build the mannequin in an empty scene and save it to ``--out``; returns the written path."""
     args = parse_args(argv)
-    ensure_import_path()
     import bpy
 
     from datagen.blender.mannequin import apply_appearance, build_mannequin
@@ -67,4 +61,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
 
 if __name__ == "__main__":
-    main()
+    sys.path.insert(0, str(REPO_ROOT))
+    from datagen.blender.bootstrap import run_entry  # finds the project's .venv; failures exit non-zero
+
+    run_entry(main)

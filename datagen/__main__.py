@@ -5,8 +5,10 @@
 
 Presets: external_pinhole, external_fisheye, egocentric_fisheye (datagen/presets/*.toml).
 Rerunning the same command after a kill completes the set; the same seed gives the same
-samples however the work is sharded. Exit status 0 on success, 2 on bad input, 1 when
-rendering failed.
+samples however the work is sharded. Exit status 0 on success, 2 on bad input (or, inside
+a Blender binary, when no project environment matches its Python), 1 when rendering or
+anything else failed — also inside Blender without ``--python-exit-code``
+(:mod:`datagen.blender.bootstrap`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 if __package__ in (None, ""):  # run as a script: `blender -b --python datagen/__main__.py -- ...`
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from datagen.blender.bootstrap import run_entry
 
 
 def _shard(text: str) -> tuple[int, int]:
@@ -65,4 +68,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())  # inside Blender too: SystemExit from --python becomes Blender's exit status
+    # Finds the project's environment inside a Blender binary; any failure exits non-zero
+    # (SystemExit from --python becomes Blender's exit status).
+    run_entry(main)

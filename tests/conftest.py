@@ -1,0 +1,59 @@
+"""Suite-wide pytest hooks: strict skips in CI.
+
+With ``CI=true`` (CI sets it) a skipped test fails the run unless its node id is on
+:data:`SKIP_ALLOWED` with the reason it may skip there. A missing package that the lock
+files pin (bpy 4.2/5.0, mediapipe, ray, OpenEXR, pycocotools, torch) or missing shared data
+is a broken install, never a reason to skip: such a skip turns into a failure naming the
+test and the skip reason. Outside CI skips stay skips (a developer may run a partial set-up).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import pytest
+
+#: Node-id prefixes of tests that may skip in CI, each with its reason (none today: add a GPU-only test here).
+SKIP_ALLOWED: dict[str, str] = {}
+
+
+def strict_skips() -> bool:
+    """True when skips must fail the run (``CI`` set to a true value, as CI does)."""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+def skip_allowed(nodeid: str) -> bool:
+    """Whether ``nodeid`` (or a prefix of it: a file, a class) is on :data:`SKIP_ALLOWED`."""
+    return any(nodeid == key or nodeid.startswith(key.rstrip(":") + "::") for key in SKIP_ALLOWED)
+
+
+def _skip_reason(report: Any) -> str:
+    longrepr = report.longrepr
+    if isinstance(longrepr, tuple) and len(longrepr) == 3:
+        return str(longrepr[2])
+    return str(longrepr)
+
+
+def _fail_skip(report: Any) -> None:
+    reason = _skip_reason(report)
+    report.outcome = "failed"
+    report.longrepr = (f"{report.nodeid} was skipped in CI ({reason}); a skip fails here unless the test is on "
+                       "tests/conftest.py SKIP_ALLOWED with its reason")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Any:
+    outcome = yield
+    report = outcome.get_result()
+    if (report.skipped and not hasattr(report, "wasxfail") and strict_skips()
+            and not skip_allowed(report.nodeid)):
+        _fail_skip(report)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Any:
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and strict_skips() and not skip_allowed(report.nodeid):
+        _fail_skip(report)

@@ -83,7 +83,9 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
             np.asarray(label["joints_3d_cam"]), label["joint_names"])
         gt = gt[[names.index(n) for n in est["joint_names"]]]
         want = 1000 * np.linalg.norm(np.asarray(est["joints_3d_cam"]) - gt, axis=1).mean()
-        assert e["mpjpe_mm"] == pytest.approx(want, rel=1e-9)
+        # the estimate file holds the joints the demo scored (JSON round trip, float32 network output):
+        # equal to 1 micrometre, far below any real error and above the data's rounding
+        assert e["mpjpe_mm"] == pytest.approx(want, abs=1e-3)
         assert e["world_to_camera"] == label["camera"]["world_to_camera"]
 
     # the .blend: the clip's body with its action, one armature per estimate at the estimate's joints

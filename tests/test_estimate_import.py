@@ -252,7 +252,9 @@ def _check_round_trip(bpy: Any, arm: Any, label: dict[str, Any]) -> dict[str, fl
     # the same straight from Blender: every joint is a bone tail, through the camera parent
     mw = np.array(arm.matrix_world)
     tails = np.array([mw[:3, :3] @ np.array(arm.data.bones[n].tail_local) + mw[:3, 3] for n in names])
-    assert float(np.abs(tails - world).max()) < 1e-9
+    # Blender stores bone positions as float32: agreement to float32 rounding (relative 2^-23), not 1e-9 m
+    f32 = 8 * float(np.finfo(np.float32).eps) * max(1.0, float(np.abs(world).max()))
+    assert float(np.abs(tails - world).max()) <= f32
     T = np.asarray(label["camera"]["world_to_camera"])
     cam_err = float(np.abs(np.array(cam.matrix_world) - blender_camera_matrix_world(T)).max())
     assert joint_err < JOINT_TOL_M, joint_err

@@ -37,8 +37,9 @@ from pipeline.selfocc.evaluate import view_azimuth_deg, view_class_of_azimuth
 from pipeline.selfocc.lift import mpjpe, procrustes_align
 from pipeline.selfocc.model_io import ModelFileError, load_stage3d, model_files, save_stage3d
 from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig
+from tests.data_sample import SELFOCC_TRAIN_CLIPS, selfocc_clips
 
-TINY = ["--frames-per-clip", "10", "--components", "4", "--seed", "0"]
+TINY = ["--frames-per-clip", "10", "--components", "4", "--clips", *SELFOCC_TRAIN_CLIPS, "--seed", "0"]
 CAMERA = {"model": "pinhole", "fx": 520.0, "fy": 520.0, "cx": 300.0, "cy": 250.0, "width": 640, "height": 480}
 
 
@@ -52,7 +53,7 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 
 @pytest.fixture(scope="module")
 def clips() -> tuple[list[data.ClipFile], list[data.ClipFile]]:
-    return data.split_clips(data.discover_clips())
+    return selfocc_clips()
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +105,8 @@ def test_save_load_round_trip_gives_identical_estimates(tiny, heldout, tmp_path)
     with np.load(npz_path, allow_pickle=False) as z:
         assert all(z[k].dtype.kind in "biuf" for k in z.files)
         # the cascade's 32 twin GPs share the 16 views' training tables
-        assert z["tgp_table"].shape == (16, 140, 42) and z["tgp_index"].shape == (32, 4)
+        # (views, 14 fixed training clips x 10 frames, 14 joints x 3)
+        assert z["tgp_table"].shape == (16, len(SELFOCC_TRAIN_CLIPS) * 10, 42) and z["tgp_index"].shape == (32, 4)
     loaded = load_stage3d(tmp_path)
     assert loaded.joint_names_ == tiny.joint_names_ and loaded.config == tiny.config
     for v in (0, 3, 9, 14):
@@ -116,8 +118,7 @@ def test_save_load_round_trip_gives_identical_estimates(tiny, heldout, tmp_path)
         assert sorted(a.synthetic) == sorted(b.synthetic)
     # a full-covariance classifier round-trips too
     full = SelfOcc3D(SelfOcc3DConfig(n_components=2, covariance_type="full"))
-    full.fit(data.build_view_set([c for c in data.discover_clips() if c.clip_id not in data.HELD_OUT_CLIPS][:3],
-                                 frames_per_clip=8, seed=0))
+    full.fit(data.build_view_set(selfocc_clips()[0][:3], frames_per_clip=8, seed=0))
     save_stage3d(full, tmp_path / "full")
     again = load_stage3d(tmp_path / "full")
     x = heldout.pixels[5, 1]
@@ -365,7 +366,7 @@ def test_estimate_ablation_without_synthetic_views(tiny, heldout) -> None:
 def test_view_azimuth_matches_the_camera_rig() -> None:
     rng = np.random.default_rng(0)
     names, _ = data.joint_names_and_parents()
-    pose = data.load_clip_joints(data.discover_clips()[0])[10]
+    pose = data.load_clip_joints(selfocc_clips()[0][0])[10]
     facing = np.array([0.3, -1.0, 0.0])
     pose_facing = pose.copy()
     # turn the pose so that its hips face `facing`

@@ -83,6 +83,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--classifier-noise-px", type=float, default=DEFAULT_CLASSIFIER_NOISE_PX,
                    help="also fit the view classifier on a copy of the training views with this much Gaussian 2D "
                         "noise (pixels of the 1000 px training camera; 0 = the paper's noise-free fit)")
+    p.add_argument("--clips", nargs="+", default=None, metavar="ID",
+                   help="train only on these CMU clip ids (e.g. 01_01 49_18; default: every clip found in the data "
+                        "directory except the held-out ones)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--force", action="store_true", help="refit the 3D stage even if a matching one exists")
     p.add_argument("--detector-data", nargs="+", type=Path, default=None,
@@ -108,6 +111,12 @@ def run_train(args: argparse.Namespace) -> int:
         if args.classifier_noise_px < 0:
             raise CliError("--classifier-noise-px must be >= 0")
         train_clips, _ = data.split_clips(data.discover_clips())
+        if args.clips:
+            unknown = sorted(set(args.clips) - {c.clip_id for c in train_clips})
+            if unknown:
+                raise CliError(f"--clips: {', '.join(unknown)} not among the training clips (held out: "
+                               f"{', '.join(data.HELD_OUT_CLIPS)}; known: {', '.join(c.clip_id for c in train_clips)})")
+            train_clips = [c for c in train_clips if c.clip_id in set(args.clips)]
         config = SelfOcc3DConfig(n_components=int(args.components), seed=int(args.seed),
                                  classifier_noise_px=float(args.classifier_noise_px))
         request = _training_request(args, train_clips)

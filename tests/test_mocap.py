@@ -11,7 +11,6 @@ import dataclasses
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -491,13 +490,10 @@ def test_asf_errors(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------------- real data
 @needs_data
-def test_real_bvh_speed_and_shape() -> None:
-    path = MOCAP / "cmu_bvh_mb" / "01_01.bvh"
-    t0 = time.perf_counter()
+def test_real_bvh_shape() -> None:
+    path = MOCAP / "cmu_bvh_mb" / "01_01.bvh"  # its parse time: benchmarks/estimator_speed.py
     m = mocap.load(path)
     P = m.positions()
-    dt = time.perf_counter() - t0
-    assert dt < 1.0, f"01_01.bvh took {dt:.2f} s"
     assert P.shape == (2752, 31, 3) and m.fps == 120.0
     assert m.duration == pytest.approx(2752 / 120)
     assert m.joint_names[:3] == ["Hips", "LHipJoint", "LeftUpLeg"] and "LFingers" in m.joint_names

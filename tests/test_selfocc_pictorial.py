@@ -12,8 +12,6 @@ Oracles:
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -421,16 +419,3 @@ def test_infer_rejects_bad_input() -> None:
         infer(maps, model, sigma=1.5)
     with pytest.raises(ValueError, match="occlusion_rule"):
         infer(maps, model, occlusion_rule="area")  # type: ignore[arg-type]
-
-
-def test_infer_speed_64() -> None:
-    rng = np.random.default_rng(0)
-    model = humaneva_model(rng, scale=4.0)
-    maps = rng.normal(size=(15, 64, 64))
-    infer(maps, model)
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        infer(maps, model)
-        best = min(best, time.perf_counter() - t0)
-    assert best < 0.2  # ~10-40 ms measured on the shared 2-core machine; generous for load

@@ -791,26 +791,3 @@ def infer(
         boxes=step.boxes,
         maps=maps,
     )
-
-
-def _timing(repeats: int = 20) -> None:  # pragma: no cover - measurement helper
-    import time
-
-    rng = np.random.default_rng(0)
-    names, parents = humaneva15_tree()
-    for size in (32, 64):
-        poses = rng.uniform(0.2 * size, 0.8 * size, size=(200, 15, 2))
-        model = PictorialModel.fit(poses, parents=parents, joint_names=names)
-        maps = rng.normal(size=(15, size, size))
-        for method in ("auto", "dense", "envelope"):
-            infer(maps, model, method=method)
-            t0, c0 = time.perf_counter(), time.process_time()
-            for _ in range(repeats):
-                infer(maps, model, method=method)
-            dt = (time.perf_counter() - t0) / repeats
-            dc = (time.process_time() - c0) / repeats
-            print(f"15 maps of {size}x{size}, method={method}: {dt * 1e3:.2f} ms wall, {dc * 1e3:.2f} ms CPU per infer")
-
-
-if __name__ == "__main__":  # pragma: no cover
-    _timing()

@@ -18,9 +18,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from datagen.blender.retarget_cli import BODIES, run_retarget
 from datagen.paths import data_dir
 from datagen.retarget import check_quality
-from datagen.retarget_cli import BODIES, run_retarget
 
 
 def main() -> int:

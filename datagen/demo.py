@@ -339,36 +339,11 @@ def build_blend(out: Path, records: list[EstimateRecord], clip: Path, warnings: 
                 onto_body: str | None = "mannequin") -> Path:
     """One Blender scene: ``clip`` retargeted onto a ``body``, every estimate imported under its camera
     (image as background) and, with ``onto_body``, a body of that kind posed like it; saved atomically
-    as ``out/demo.blend``."""
-    import bpy
+    as ``out/demo.blend`` (by :func:`datagen.blender.demo_scene.build_demo_blend`: it imports bpy)."""
+    from .blender.demo_scene import build_demo_blend
 
-    from .atomic import atomic_write
-    from .blender.addon_actions import retarget_mocap
-    from .blender.estimate_import import import_estimate
-    from .blender.estimate_retarget import retarget_estimate
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    arm = retarget_mocap(scene, clip, body)
-    print(f"blend    {clip.name} retargeted onto {arm.name} ({scene.frame_end - scene.frame_start + 1} frames)")
-    for rec in records:
-        stem = rec.sample_id or rec.image.stem
-        name = f"{ESTIMATOR_NAMES[rec.estimator]} {stem}"
-        est_arm = import_estimate(rec.estimate, scene, name=name, world_to_camera=rec.world_to_camera,
-                                  configure_render=False)
-        rec.armature = est_arm.name
-        if onto_body:
-            try:
-                rec.body = retarget_estimate(est_arm, onto_body, scene, name=f"{name} body").name
-            except (ValueError, KeyError) as exc:  # EstimateRetargetError / RetargetError: a degenerate estimate
-                warn(warnings, f"{name}: not retargeted onto a {onto_body}: {exc}")
-    scene.frame_set(scene.frame_start)
-
-    def save(tmp: Path) -> None:
-        tmp.unlink(missing_ok=True)  # a fresh file: Blender keeps no .blend1 backup of it
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True)
-
-    return atomic_write(out / "demo.blend", save)
+    return build_demo_blend(out, records, clip, lambda message: warn(warnings, message), ESTIMATOR_NAMES, body,
+                            onto_body)
 
 
 def _fit(rgb: np.ndarray, tile: int) -> tuple[np.ndarray, float, int, int]:

@@ -704,6 +704,6 @@ def check_quality(report: dict[str, Any]) -> list[str]:
 if __name__ == "__main__":  # python -m datagen.retarget report|sheet ...
     import sys
 
-    from .retarget_cli import main
+    from .blender.retarget_cli import main  # the CLI bakes into Blender, so it lives in the Blender layer
 
     sys.exit(main())

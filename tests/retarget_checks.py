@@ -31,8 +31,8 @@ def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[st
     import bpy
 
     from datagen.blender.retarget import posed_bone_ends, read_rig, retarget_onto
+    from datagen.blender.retarget_cli import build_body
     from datagen.retarget import quality
-    from datagen.retarget_cli import build_body
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = build_body(body)

@@ -9,6 +9,9 @@ frame) and prints, per limb segment, the angle between the source and the
 retargeted direction (mean, 99th percentile, max), the foot skating ratio and the
 pelvis height error, with PASS/FAIL against the thresholds. Exit status 0 when
 everything passes, 1 when a threshold fails, 2 on bad input.
+
+It lives in the Blender layer (it imports ``bpy``); ``datagen/retarget.py`` (bpy-free) only hands
+``python -m datagen.retarget`` over to :func:`main` from its ``__main__`` block.
 """
 
 from __future__ import annotations
@@ -21,9 +24,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from . import mocap
-from .atomic import atomic_write, atomic_write_json
-from .retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
+from .. import mocap
+from ..atomic import atomic_write, atomic_write_json
+from ..retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
 
 BODIES = ("mannequin", "makehuman", "quaternius")
 
@@ -31,12 +34,12 @@ BODIES = ("mannequin", "makehuman", "quaternius")
 def build_body(kind: str) -> Any:
     """Build a body armature in the current Blender scene (mannequin, makehuman, quaternius)."""
     if kind == "mannequin":
-        from .blender.mannequin import build_mannequin
+        from .mannequin import build_mannequin
 
         arm = build_mannequin()
         arm["posesynth_bone_map"] = "mannequin"
         return arm
-    from .blender import bodies  # the asset-file bodies
+    from . import bodies  # the asset-file bodies
 
     return bodies.build_body(kind)
 
@@ -45,7 +48,7 @@ def run_retarget(clip: Path, body: str) -> tuple[Retargeted, dict[str, Any]]:
     """Retarget ``clip`` onto a fresh ``body`` in Blender; return the result and its quality report."""
     import bpy
 
-    from .blender.retarget import posed_bone_ends, retarget_onto
+    from .retarget import posed_bone_ends, retarget_onto
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = build_body(body)

@@ -1,11 +1,17 @@
 """Where PoseSynth finds its data files.
 
-The data directory holds the mocap, body and calibration files PoseSynth reads
-but never ships (see ``../shared/data/SOURCES.md`` in development). It is, in
-order of precedence:
+The data directory holds the mocap, body, photo and calibration files PoseSynth
+reads but never ships; ``python -m datagen.data fetch`` downloads them (pinned
+by commit and checked by size and sha256, see ``docs/data.md``). It is, in order
+of precedence:
 
 1. the ``POSESYNTH_DATA_DIR`` environment variable;
-2. ``<repository root>/../shared/data`` (the development and CI default).
+2. ``<repository root>/../shared/data`` if that folder exists (the development
+   and CI copy);
+3. the per-user data folder ``$XDG_DATA_HOME/posesynth/data`` (default
+   ``~/.local/share/posesynth/data``), where ``fetch`` puts the files by default.
+   When no folder exists at all, this is the one returned, so that errors name
+   the place ``fetch`` would fill.
 """
 
 from __future__ import annotations
@@ -19,21 +25,45 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 #: Environment variable that overrides the data directory.
 DATA_DIR_ENV = "POSESYNTH_DATA_DIR"
 
+#: The development / CI data directory next to the repository.
+SHARED_DATA_DIR = REPO_ROOT.parent / "shared" / "data"
 
-def data_dir() -> Path:
-    """Return the data directory (not checked for existence)."""
+#: Command that downloads the data directory (named in error messages).
+FETCH_COMMAND = "python -m datagen.data fetch"
+
+
+def xdg_data_dir() -> Path:
+    """The per-user data directory: ``$XDG_DATA_HOME/posesynth/data`` (default ``~/.local/share/...``).
+
+    A relative ``XDG_DATA_HOME`` is ignored, as the XDG base directory specification asks.
+    """
+    home = os.environ.get("XDG_DATA_HOME", "")
+    base = Path(home) if home and Path(home).is_absolute() else Path.home() / ".local" / "share"
+    return (base / "posesynth" / "data").resolve()
+
+
+def data_dir_origin() -> tuple[Path, str]:
+    """The data directory and why it was chosen: ``"env"``, ``"shared"`` or ``"xdg"``."""
     env = os.environ.get(DATA_DIR_ENV)
     if env:
-        return Path(env).expanduser().resolve()
-    return (REPO_ROOT.parent / "shared" / "data").resolve()
+        return Path(env).expanduser().resolve(), "env"
+    if SHARED_DATA_DIR.is_dir():
+        return SHARED_DATA_DIR.resolve(), "shared"
+    return xdg_data_dir(), "xdg"
+
+
+def data_dir() -> Path:
+    """Return the data directory (``$POSESYNTH_DATA_DIR`` > ``../shared/data`` > XDG; not checked further)."""
+    return data_dir_origin()[0]
 
 
 def data_path(*parts: str) -> Path:
     """Return a path inside the data directory, raising a clear error if missing."""
-    path = data_dir().joinpath(*parts)
+    root = data_dir()
+    path = root.joinpath(*parts)
     if not path.exists():
         raise FileNotFoundError(
-            f"{path} not found in the PoseSynth data directory {data_dir()} "
-            f"(set {DATA_DIR_ENV} to point elsewhere)"
+            f"{path} not found in the PoseSynth data directory {root}: run `{FETCH_COMMAND}` to download "
+            f"the data set (or set {DATA_DIR_ENV} to point at a copy)"
         )
     return path

@@ -76,6 +76,29 @@ make_venv() {
     echo "$want" > "$dir/.posesynth-lock"
 }
 
+# `import bpy` must work in each environment, with the version its lock pins: show the error otherwise.
+check_bpy() {
+    local dir="$1" want="$2" got
+    if ! got="$("$dir/bin/python" -c 'import bpy; print(bpy.app.version_string)' 2>&1)"; then
+        printf '[setup] %s: `import bpy` failed:\n%s\n' "$dir" "$got" >&2
+        exit 1
+    fi
+    got="$(printf '%s\n' "$got" | tail -n1)"
+    case "$got" in
+        "$want"*) log "$dir: bpy $got" ;;
+        *) printf '[setup] %s: bpy %s, expected %s\n' "$dir" "$got" "$want" >&2; exit 1 ;;
+    esac
+}
+
 make_venv .venv requirements/lock-bpy50.txt
 make_venv .venv-bpy42 requirements/lock-bpy42.txt
-log "done: blender $(blender --version 2>/dev/null | head -n1 | cut -d' ' -f2), .venv, .venv-bpy42"
+check_bpy .venv 5.0
+check_bpy .venv-bpy42 4.2
+
+# The data set (mocap, bodies, photos, calibrations): fetched into the per-user data directory when
+# no data directory is found ($POSESYNTH_DATA_DIR, ../shared/data next to the checkout, or the XDG one).
+if ! .venv/bin/python -m datagen.data where >/dev/null; then
+    log "no complete data directory found: python -m datagen.data fetch (resumable; see docs/data.md)"
+    .venv/bin/python -m datagen.data fetch
+fi
+log "done: blender $(blender --version 2>/dev/null | head -n1 | cut -d' ' -f2), .venv, .venv-bpy42, data in $(.venv/bin/python -c 'from datagen.paths import data_dir; print(data_dir())')"

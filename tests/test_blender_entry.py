@@ -89,8 +89,8 @@ def test_site_packages_go_right_after_the_repository_root(tmp_path: Path, monkey
     ("raise SystemExit(2)", 2, ""),
 ])
 def test_run_entry_exit_status(body: str, status: int, text: str) -> None:
-    code = ("import sys; sys.path.insert(0, %r)\nfrom datagen.blender.bootstrap import run_entry\n"
-            "def main():\n    %s\nrun_entry(main)\n") % (str(REPO_ROOT), body)
+    code = (f"import sys; sys.path.insert(0, {str(REPO_ROOT)!r})\nfrom datagen.blender.bootstrap import run_entry\n"
+            f"def main():\n    {body}\nrun_entry(main)\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == status, proc.stderr
     assert text in proc.stderr

@@ -67,3 +67,18 @@ def data_path(*parts: str) -> Path:
             f"the data set (or set {DATA_DIR_ENV} to point at a copy)"
         )
     return path
+
+
+def input_file(path: str | Path) -> Path:
+    """A user-given input file: as given if it exists, else (if relative) inside the data directory.
+
+    So ``mocap/cmu_bvh_mb/02_01.bvh`` names the shared take wherever the data directory
+    is (``../shared/data``, ``$POSESYNTH_DATA_DIR`` or the fetched per-user copy). A path
+    found in neither place is returned as given, for the caller's "not found" error.
+    Usable as an argparse ``type``.
+    """
+    given = Path(path).expanduser()
+    if given.exists() or given.is_absolute():
+        return given
+    in_data = data_dir() / given
+    return in_data if in_data.exists() else given

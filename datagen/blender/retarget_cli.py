@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import mocap
 from ..atomic import atomic_write, atomic_write_json
+from ..paths import input_file
 from ..retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
 
 BODIES = ("mannequin", "makehuman", "quaternius")
@@ -138,12 +139,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m datagen.retarget", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     rep = sub.add_parser("report", help="measured retarget quality per limb segment")
-    rep.add_argument("mocap", type=Path)
+    rep.add_argument("mocap", type=input_file, help="mocap file (relative and not found here: in the data directory)")
     rep.add_argument("bodies", nargs="*", metavar="BODY",
                      help=f"one or more of {', '.join(BODIES)} (default: mannequin)")
     rep.add_argument("--json", type=Path, help="also write the reports as JSON")
     sh = sub.add_parser("sheet", help="contact sheet of source vs retargeted skeletons")
-    sh.add_argument("mocap", type=Path)
+    sh.add_argument("mocap", type=input_file, help="mocap file (relative and not found here: in the data directory)")
     sh.add_argument("body", nargs="?", default="mannequin", choices=BODIES)
     sh.add_argument("--out", type=Path, required=True)
     sh.add_argument("--frames", type=int, default=6)

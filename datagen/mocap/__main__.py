@@ -23,6 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..paths import input_file
 from . import load
 from .errors import MocapError
 from .skeleton import SourceMapping, detect_mapping, load_mapping, standing_height
@@ -106,7 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="joints, frames, fps, duration and standing height of a motion file")
-    info.add_argument("file", help=".bvh, .amc (ASF found next to it) or .asf file")
+    info.add_argument("file", type=input_file,
+                      help=".bvh, .amc (ASF found next to it) or .asf file; a relative path not found here is looked "
+                           "up in the data directory (e.g. mocap/cmu_bvh_mb/02_01.bvh)")
     info.add_argument("--mapping", help="source skeleton mapping name or JSON path (default: auto-detect)")
     info.add_argument("--asf", help="ASF skeleton for an .amc file (default: found by subject number)")
     info.add_argument(

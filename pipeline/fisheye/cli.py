@@ -25,6 +25,7 @@ import torch
 
 from datagen.atomic import atomic_write_json
 from datagen.cameras import FisheyeSampler
+from datagen.paths import input_file
 
 from .losses import AC_KINDS, LossWeights
 from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
@@ -181,7 +182,8 @@ def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="a full-model checkpoint (default: the shipped model, "
                         "pipeline.models.default_checkpoint('fisheye'))")
-    p.add_argument("--image", required=True, type=Path)
+    p.add_argument("--image", required=True, type=input_file,
+                   help="input image (PNG/JPEG; a relative path not found here is looked up in the data directory)")
     p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
     p.add_argument("--camera", type=Path, help="known camera of the image (a datagen.cameras spec JSON) to report "
                                                  "instead of the predicted one")

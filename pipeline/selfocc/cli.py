@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from datagen.atomic import read_json
+from datagen.paths import input_file
 from pipeline.models import default_checkpoint
 
 from . import data
@@ -287,7 +288,8 @@ def _model_summary(ckpt: Path, test_noise_px: float = 0.0) -> str:
 
 def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``estimate``."""
-    p.add_argument("--image", required=True, type=Path, help="input image (PNG/JPEG)")
+    p.add_argument("--image", required=True, type=input_file,
+                   help="input image (PNG/JPEG; a relative path not found here is looked up in the data directory)")
     p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"model folder (default {default_checkpoint('selfocc')})")

@@ -57,10 +57,10 @@ from typing import Any
 
 import numpy as np
 
-from . import mocap
-from .atomic import read_json
-from .paths import DATA_DIR_ENV
-from .paths import data_dir as default_data_dir
+from datagen import mocap
+from datagen.atomic import read_json
+from datagen.paths import DATA_DIR_ENV
+from datagen.paths import data_dir as default_data_dir
 
 # --------------------------------------------------------------------------- constants
 

@@ -45,9 +45,9 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_write_json
-from .dataset_io import DatasetError, iter_labels, read_manifest, read_mask, relative_to_root
-from .mocap import canonical_joints, canonical_parents
+from datagen.atomic import atomic_write_json
+from datagen.dataset_io import DatasetError, iter_labels, read_manifest, read_mask, relative_to_root
+from datagen.mocap import canonical_joints, canonical_parents
 
 #: COCO's 17 person keypoints, in COCO order.
 COCO17_NAMES: tuple[str, ...] = (

@@ -133,7 +133,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not isinstance(c["fov_deg"], (int, float)) or not 10.0 <= c["fov_deg"] <= 220.0:
         raise ConfigError(f"{path}: camera.fov_deg must be in [10, 220], got {c['fov_deg']!r}")
     if c["model"] in ("kannala_brandt", "equidistant"):
-        from .cameras import CameraModelError, FisheyeSampler
+        from datagen.cameras import CameraModelError, FisheyeSampler
 
         try:
             FisheyeSampler(r["width"], r["height"], float(c["fov_deg"]), tuple(c["f_scale"]),

@@ -24,8 +24,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .atomic import atomic_write
-from .dataset_io import (
+from datagen.atomic import atomic_write
+from datagen.dataset_io import (
     DatasetError,
     existing_ids,
     label_path,
@@ -34,7 +34,7 @@ from .dataset_io import (
     read_mask,
     relative_to_root,
 )
-from .mocap import canonical_joints, canonical_parents
+from datagen.mocap import canonical_joints, canonical_parents
 
 #: Caption lines under each image.
 CAPTION_LINES = 3

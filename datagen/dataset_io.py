@@ -37,9 +37,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from . import __version__
-from .atomic import atomic_write, atomic_write_json
-from .paths import REPO_ROOT
+from datagen import __version__
+from datagen.atomic import atomic_write, atomic_write_json
+from datagen.paths import REPO_ROOT
 
 #: ``manifest.json`` ``format`` value.
 DATASET_FORMAT = "posesynth-dataset"
@@ -487,7 +487,7 @@ def verify_dataset(out_dir: str | Path, check_files: bool = True) -> list[str]:
     files lack a label; the number of labels matches ``num_samples``. The geometric checks
     (projection, visibility) are the independent checker's (``../shared/tools/check_dataset.py``).
     """
-    from .cameras import CameraModelError, from_dict
+    from datagen.cameras import CameraModelError, from_dict
 
     out = Path(out_dir)
     problems: list[str] = []

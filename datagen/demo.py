@@ -31,11 +31,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from . import mocap
-from .atomic import atomic_write, atomic_write_json
-from .cameras import CameraModel, FisheyeSampler, PinholeSampler
-from .geometry import look_at_world_to_camera, transform_points
-from .paths import data_dir
+from datagen import mocap
+from datagen.atomic import atomic_write, atomic_write_json
+from datagen.cameras import CameraModel, FisheyeSampler, PinholeSampler
+from datagen.geometry import look_at_world_to_camera, transform_points
+from datagen.paths import data_dir
 
 DEFAULT_CLIP = Path("mocap") / "cmu_bvh_mb" / "02_01.bvh"
 TILE = 256
@@ -155,10 +155,10 @@ def run(clip: Path, out: Path, frames: int = 4, seed: int = 0) -> dict:
 
 def render_datasets(out: Path, num: int, seed: int, size: int = 160) -> dict[str, Path]:
     """Render ``num`` samples of two presets at ``size`` px; check them; draw their labels."""
-    from .config import load_config
-    from .contact_sheet import contact_sheet
-    from .dataset_io import verify_dataset
-    from .generate import generate
+    from datagen.config import load_config
+    from datagen.contact_sheet import contact_sheet
+    from datagen.dataset_io import verify_dataset
+    from datagen.generate import generate
 
     sheets = {}
     for preset in ("external_pinhole", "egocentric_fisheye"):
@@ -275,9 +275,9 @@ def run_estimates(out: Path, python: str, checkpoints: dict[str, Path | None], p
     Each estimator runs as ``python -m pipeline estimate ...`` (:func:`datagen.estimate_file.run_estimator`);
     estimates go to ``out/estimates``. A missing checkpoint or estimator is a warning and skips that step.
     """
-    from .dataset_io import existing_ids, label_path, read_label
-    from .estimate_file import EstimateFileError, EstimatorError, check_estimator, run_estimator
-    from .paths import REPO_ROOT
+    from datagen.dataset_io import existing_ids, label_path, read_label
+    from datagen.estimate_file import EstimateFileError, EstimatorError, check_estimator, run_estimator
+    from datagen.paths import REPO_ROOT
 
     records: list[EstimateRecord] = []
     cache: dict = {}
@@ -340,7 +340,7 @@ def build_blend(out: Path, records: list[EstimateRecord], clip: Path, warnings: 
     """One Blender scene: ``clip`` retargeted onto a ``body``, every estimate imported under its camera
     (image as background) and, with ``onto_body``, a body of that kind posed like it; saved atomically
     as ``out/demo.blend`` (by :func:`datagen.blender.demo_scene.build_demo_blend`: it imports bpy)."""
-    from .blender.demo_scene import build_demo_blend
+    from datagen.blender.demo_scene import build_demo_blend
 
     return build_demo_blend(out, records, clip, lambda message: warn(warnings, message), ESTIMATOR_NAMES, body,
                             onto_body)
@@ -378,10 +378,10 @@ def estimate_caption(rec: EstimateRecord) -> list[str]:
 
 def estimate_tile(rec: EstimateRecord, tile: int = TILE) -> np.ndarray:
     """One tile (BGR): the image, the label's 2D skeleton (thin, light) and the estimate's (thick, red), caption."""
-    from .cameras import from_dict
-    from .contact_sheet import caption_height
-    from .dataset_io import read_image
-    from .estimate_file import skeleton_parents
+    from datagen.cameras import from_dict
+    from datagen.contact_sheet import caption_height
+    from datagen.dataset_io import read_image
+    from datagen.estimate_file import skeleton_parents
 
     canvas, s, x0, y0 = _fit(read_image(rec.image), tile)
     names = list(rec.estimate["joint_names"])
@@ -413,7 +413,7 @@ def sheet_rows(records: list[EstimateRecord]) -> list[list[EstimateRecord]]:
 
 def estimates_sheet(records: list[EstimateRecord], dest: Path, tile: int = TILE) -> Path | None:
     """Write the estimates sheet (one tile per estimate, rows of :func:`sheet_rows`); None without estimates."""
-    from .atomic import atomic_write
+    from datagen.atomic import atomic_write
 
     rows = sheet_rows(records)
     if not rows:
@@ -439,7 +439,7 @@ DOCS_SHEET_MAX_BYTES = 300_000
 
 def small_copy(png: Path, dest: Path, max_bytes: int = DOCS_SHEET_MAX_BYTES) -> Path:
     """``png`` scaled down (area averaging, halving the width until it fits) to a PNG under ``max_bytes``."""
-    from .atomic import atomic_write
+    from datagen.atomic import atomic_write
 
     img = cv2.imread(str(png))
     if img is None:

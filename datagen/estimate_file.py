@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_write_json
-from .cameras import CameraModel, CameraModelError, from_dict
+from datagen.atomic import atomic_write_json
+from datagen.cameras import CameraModel, CameraModelError, from_dict
 
 #: Version written into ``estimate_version``.
 ESTIMATE_VERSION = 1
@@ -81,7 +81,7 @@ def known_skeletons() -> dict[str, tuple[tuple[str, ...], tuple[int, ...]]]:
     ``canonical`` first, then every target set of ``datagen/skeletons`` (and
     ``$POSESYNTH_SKELETON_DIR``) in name order.
     """
-    from . import mocap
+    from datagen import mocap
 
     out: dict[str, tuple[tuple[str, ...], tuple[int, ...]]] = {
         "canonical": (tuple(mocap.canonical_joints()), tuple(mocap.canonical_parents()))}

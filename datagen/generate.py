@@ -27,11 +27,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from . import dataset_io
-from .blender_process import blender_command, blender_env
-from .config import load_config
-from .paths import REPO_ROOT
-from .sampling import resolve_clips
+from datagen import dataset_io
+from datagen.blender_process import blender_command, blender_env
+from datagen.config import load_config
+from datagen.paths import REPO_ROOT
+from datagen.sampling import resolve_clips
 
 ENTRY = REPO_ROOT / "datagen" / "__main__.py"
 
@@ -70,8 +70,8 @@ def prepare(config: str | Path, out: Path, num: int, seed: int) -> dict[str, Any
         raise GenerateError(f"--num and --seed must be non-negative (got {num}, {seed})")
     resolve_clips(cfg)  # an empty mocap selection fails here, before any work
     _check_writable(out)
-    from .mocap import canonical_joints
-    from .parts import PART_NAMES
+    from datagen.mocap import canonical_joints
+    from datagen.parts import PART_NAMES
 
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
@@ -93,7 +93,7 @@ def prepare(config: str | Path, out: Path, num: int, seed: int) -> dict[str, Any
 
 def _blender_version() -> str:
     if bpy_available():
-        from .blender import compat
+        from datagen.blender import compat
 
         return compat.version_string()
     return "Blender binary (found at run time)"
@@ -127,7 +127,7 @@ class Progress:
 
 def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Sequence[int]) -> int:
     """Render ``indices`` in this process (needs bpy); returns how many were rendered."""
-    from .blender.worker import run_indices
+    from datagen.blender.worker import run_indices
 
     dataset_io.remove_temp_files(out)
     done = len(set(dataset_io.existing_ids(out, valid_only=True)) & {f"{i:08d}" for i in indices})

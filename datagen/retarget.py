@@ -42,9 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from .mocap import Motion, SourceMapping, canonical_joints, detect_mapping, load_mapping
-from .mocap import canonical_parents as mocap_canonical_parents
-from .mocap.errors import MocapError
+from datagen.mocap import Motion, SourceMapping, canonical_joints, detect_mapping, load_mapping
+from datagen.mocap import canonical_parents as mocap_canonical_parents
+from datagen.mocap.errors import MocapError
 
 #: Limb segments measured by :func:`quality` (canonical joint pairs, both sides).
 REPORT_SEGMENTS: dict[str, list[tuple[str, str]]] = {
@@ -232,7 +232,7 @@ class BoneMap:
     def load(cls, name_or_path: str | Path) -> BoneMap:
         """Load ``datagen/bone_maps/NAME.json`` or a JSON file path, validated by
         :func:`datagen.bodies_assets.load_bone_map` (which lists every problem of the file)."""
-        from .bodies_assets import BoneMapError, load_bone_map
+        from datagen.bodies_assets import BoneMapError, load_bone_map
 
         try:
             asset_map = load_bone_map(name_or_path)
@@ -704,6 +704,6 @@ def check_quality(report: dict[str, Any]) -> list[str]:
 if __name__ == "__main__":  # python -m datagen.retarget report|sheet ...
     import sys
 
-    from .blender.retarget_cli import main  # the CLI bakes into Blender, so it lives in the Blender layer
+    from datagen.blender.retarget_cli import main  # the CLI bakes into Blender, so it lives in the Blender layer
 
     sys.exit(main())

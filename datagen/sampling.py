@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from .calibration import load_calibration
-from .cameras import CameraModel, FisheyeSampler, KannalaBrandt, Pinhole, from_dict
-from .paths import data_dir
-from .rigs import VIEWS16
+from datagen.calibration import load_calibration
+from datagen.cameras import CameraModel, FisheyeSampler, KannalaBrandt, Pinhole, from_dict
+from datagen.paths import data_dir
+from datagen.rigs import VIEWS16
 
 
 class PlanError(ValueError):
@@ -58,7 +58,7 @@ def resolve_clips(cfg: dict[str, Any]) -> list[Path]:
 @lru_cache(maxsize=256)
 def clip_frames(path: str) -> tuple[int, int]:
     """(number of frames, leading reference frames to skip) of a motion file (cached)."""
-    from . import mocap
+    from datagen import mocap
 
     motion = mocap.load(path)
     return motion.num_frames, motion.leading_reference_frames()

@@ -24,10 +24,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .. import mocap
-from ..atomic import atomic_write, atomic_write_json
-from ..paths import input_file
-from ..retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
+from datagen import mocap
+from datagen.atomic import atomic_write, atomic_write_json
+from datagen.paths import input_file
+from datagen.retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
 
 BODIES = ("mannequin", "makehuman", "quaternius")
 
@@ -35,12 +35,12 @@ BODIES = ("mannequin", "makehuman", "quaternius")
 def build_body(kind: str) -> Any:
     """Build a body armature in the current Blender scene (mannequin, makehuman, quaternius)."""
     if kind == "mannequin":
-        from .mannequin import build_mannequin
+        from datagen.blender.mannequin import build_mannequin
 
         arm = build_mannequin()
         arm["posesynth_bone_map"] = "mannequin"
         return arm
-    from . import bodies  # the asset-file bodies
+    from datagen.blender import bodies  # the asset-file bodies
 
     return bodies.build_body(kind)
 
@@ -49,7 +49,7 @@ def run_retarget(clip: Path, body: str) -> tuple[Retargeted, dict[str, Any]]:
     """Retarget ``clip`` onto a fresh ``body`` in Blender; return the result and its quality report."""
     import bpy
 
-    from .retarget import posed_bone_ends, retarget_onto
+    from datagen.blender.retarget import posed_bone_ends, retarget_onto
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = build_body(body)

@@ -15,10 +15,19 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..paths import DATA_DIR_ENV, FETCH_COMMAND, data_dir, data_dir_origin
-from .fetch import MIRROR_ENV, fetch, resolve_dest, resolve_mirror
-from .manifest import MANIFEST_PATH, Entry, Manifest, ManifestError, load_manifest, parse_only, select, verify
-from .progress import MIB
+from datagen.data.fetch import MIRROR_ENV, fetch, resolve_dest, resolve_mirror
+from datagen.data.manifest import (
+    MANIFEST_PATH,
+    Entry,
+    Manifest,
+    ManifestError,
+    load_manifest,
+    parse_only,
+    select,
+    verify,
+)
+from datagen.data.progress import MIB
+from datagen.paths import DATA_DIR_ENV, FETCH_COMMAND, data_dir, data_dir_origin
 
 ORIGINS = {
     "env": f"${DATA_DIR_ENV}",

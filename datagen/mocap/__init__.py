@@ -19,11 +19,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .asfamc import AMC_DEFAULT_FPS, find_asf, load_asf_amc
-from .bvh import load_bvh
-from .errors import MocapError, SkeletonError
-from .motion import CMU_SCALE, UNIT_SCALES, Motion, guess_scale
-from .skeleton import (
+from datagen.mocap.asfamc import AMC_DEFAULT_FPS, find_asf, load_asf_amc
+from datagen.mocap.bvh import load_bvh
+from datagen.mocap.errors import MocapError, SkeletonError
+from datagen.mocap.motion import CMU_SCALE, UNIT_SCALES, Motion, guess_scale
+from datagen.mocap.skeleton import (
     SKELETON_DIR_ENV,
     SourceMapping,
     TargetSet,

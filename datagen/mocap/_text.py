@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import MocapError
+from datagen.mocap.errors import MocapError
 
 
 def read_lines(path: Path) -> list[str]:

@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._text import parse_float, read_lines
-from .errors import MocapError
-from .motion import Motion, guess_scale
-from .rotations import Y_UP_TO_Z_UP, change_basis, euler_product
+from datagen.mocap._text import parse_float, read_lines
+from datagen.mocap.errors import MocapError
+from datagen.mocap.motion import Motion, guess_scale
+from datagen.mocap.rotations import Y_UP_TO_Z_UP, change_basis, euler_product
 
 #: Frame rate assumed for AMC files (CMU captured at 120 Hz; AMC stores none).
 AMC_DEFAULT_FPS = 120.0
@@ -403,7 +403,7 @@ def find_asf(amc_path: str | Path) -> Path:
 
 
 def _resolve_scale(scale: float | str | None, sk: AsfSkeleton, rest_extent: float) -> tuple[float, str]:
-    from .motion import UNIT_SCALES
+    from datagen.mocap.motion import UNIT_SCALES
 
     if scale is None:
         return 0.0254 / sk.length_unit, f"inch/{sk.length_unit:g}"
@@ -500,7 +500,7 @@ def load_asf_amc(
         else:
             rots[:, k] = np.eye(3)
 
-    from .bvh import rest_extent_units
+    from datagen.mocap.bvh import rest_extent_units
 
     s, unit = _resolve_scale(scale, sk, rest_extent_units(offsets, parents, end_par, end_off))
     A = Y_UP_TO_Z_UP

@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._text import parse_float, read_lines
-from .errors import MocapError
-from .motion import Motion, guess_scale, snap_fps
-from .rotations import Y_UP_TO_Z_UP, change_basis, euler_product
+from datagen.mocap._text import parse_float, read_lines
+from datagen.mocap.errors import MocapError
+from datagen.mocap.motion import Motion, guess_scale, snap_fps
+from datagen.mocap.rotations import Y_UP_TO_Z_UP, change_basis, euler_product
 
 _ROT = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -400,7 +400,7 @@ def rest_extent_units(
 def _resolve_scale(
     scale: str, offsets: np.ndarray, parents: np.ndarray, end_par: np.ndarray, end_off: np.ndarray, path: Path
 ) -> tuple[float, str]:
-    from .motion import UNIT_SCALES
+    from datagen.mocap.motion import UNIT_SCALES
 
     key = scale.lower()
     if key == "auto":

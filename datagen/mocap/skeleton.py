@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import SkeletonError
-from .motion import Motion
-from .rotations import Y_UP_TO_Z_UP
+from datagen.mocap.errors import SkeletonError
+from datagen.mocap.motion import Motion
+from datagen.mocap.rotations import Y_UP_TO_Z_UP
 
 #: Environment variable naming extra mapping directories (os.pathsep-separated).
 SKELETON_DIR_ENV = "POSESYNTH_SKELETON_DIR"

@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from datagen import mocap
-from datagen.paths import data_path
+from datagen.core.paths import data_path
 from pipeline.selfocc.pictorial import PictorialModel, humaneva15_tree, infer
 
 

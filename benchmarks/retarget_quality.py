@@ -19,7 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from datagen.blender.retarget_cli import BODIES, run_retarget
-from datagen.paths import data_dir
+from datagen.core.paths import data_dir
 from datagen.retarget import check_quality
 
 

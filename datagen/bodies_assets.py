@@ -58,9 +58,9 @@ from typing import Any
 import numpy as np
 
 from datagen import mocap
-from datagen.atomic import read_json
-from datagen.paths import DATA_DIR_ENV
-from datagen.paths import data_dir as default_data_dir
+from datagen.core.files import read_json
+from datagen.core.paths import DATA_DIR_ENV
+from datagen.core.paths import data_dir as default_data_dir
 
 # --------------------------------------------------------------------------- constants
 

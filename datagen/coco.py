@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import atomic_write_json
+from datagen.core.files import atomic_write_json
 from datagen.dataset_io import DatasetError, iter_labels, read_manifest, read_mask, relative_to_root
 from datagen.mocap import canonical_joints, canonical_parents
 

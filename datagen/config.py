@@ -133,7 +133,8 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not isinstance(c["fov_deg"], (int, float)) or not 10.0 <= c["fov_deg"] <= 220.0:
         raise ConfigError(f"{path}: camera.fov_deg must be in [10, 220], got {c['fov_deg']!r}")
     if c["model"] in ("kannala_brandt", "equidistant"):
-        from datagen.cameras import CameraModelError, FisheyeSampler
+        from datagen.core.camera_samplers import FisheyeSampler
+        from datagen.core.cameras import CameraModelError
 
         try:
             FisheyeSampler(r["width"], r["height"], float(c["fov_deg"]), tuple(c["f_scale"]),

@@ -24,7 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from datagen.atomic import atomic_write
+from datagen.core.files import atomic_write
 from datagen.dataset_io import (
     DatasetError,
     existing_ids,

@@ -38,8 +38,8 @@ import cv2
 import numpy as np
 
 from datagen import __version__
-from datagen.atomic import atomic_write, atomic_write_json
-from datagen.paths import REPO_ROOT
+from datagen.core.files import atomic_write, atomic_write_json
+from datagen.core.paths import REPO_ROOT
 
 #: ``manifest.json`` ``format`` value.
 DATASET_FORMAT = "posesynth-dataset"
@@ -487,7 +487,7 @@ def verify_dataset(out_dir: str | Path, check_files: bool = True) -> list[str]:
     files lack a label; the number of labels matches ``num_samples``. The geometric checks
     (projection, visibility) are the independent checker's (``../shared/tools/check_dataset.py``).
     """
-    from datagen.cameras import CameraModelError, from_dict
+    from datagen.core.cameras import CameraModelError, from_dict
 
     out = Path(out_dir)
     problems: list[str] = []

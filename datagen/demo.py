@@ -32,10 +32,11 @@ import cv2
 import numpy as np
 
 from datagen import mocap
-from datagen.atomic import atomic_write, atomic_write_json
-from datagen.cameras import CameraModel, FisheyeSampler, PinholeSampler
-from datagen.geometry import look_at_world_to_camera, transform_points
-from datagen.paths import data_dir
+from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
+from datagen.core.cameras import CameraModel
+from datagen.core.files import atomic_write, atomic_write_json
+from datagen.core.geometry import look_at_world_to_camera, transform_points
+from datagen.core.paths import data_dir
 
 DEFAULT_CLIP = Path("mocap") / "cmu_bvh_mb" / "02_01.bvh"
 TILE = 256
@@ -275,9 +276,9 @@ def run_estimates(out: Path, python: str, checkpoints: dict[str, Path | None], p
     Each estimator runs as ``python -m pipeline estimate ...`` (:func:`datagen.estimate_file.run_estimator`);
     estimates go to ``out/estimates``. A missing checkpoint or estimator is a warning and skips that step.
     """
+    from datagen.core.paths import REPO_ROOT
     from datagen.dataset_io import existing_ids, label_path, read_label
     from datagen.estimate_file import EstimateFileError, EstimatorError, check_estimator, run_estimator
-    from datagen.paths import REPO_ROOT
 
     records: list[EstimateRecord] = []
     cache: dict = {}
@@ -378,8 +379,8 @@ def estimate_caption(rec: EstimateRecord) -> list[str]:
 
 def estimate_tile(rec: EstimateRecord, tile: int = TILE) -> np.ndarray:
     """One tile (BGR): the image, the label's 2D skeleton (thin, light) and the estimate's (thick, red), caption."""
-    from datagen.cameras import from_dict
     from datagen.contact_sheet import caption_height
+    from datagen.core.cameras import from_dict
     from datagen.dataset_io import read_image
     from datagen.estimate_file import skeleton_parents
 
@@ -413,7 +414,7 @@ def sheet_rows(records: list[EstimateRecord]) -> list[list[EstimateRecord]]:
 
 def estimates_sheet(records: list[EstimateRecord], dest: Path, tile: int = TILE) -> Path | None:
     """Write the estimates sheet (one tile per estimate, rows of :func:`sheet_rows`); None without estimates."""
-    from datagen.atomic import atomic_write
+    from datagen.core.files import atomic_write
 
     rows = sheet_rows(records)
     if not rows:
@@ -439,7 +440,7 @@ DOCS_SHEET_MAX_BYTES = 300_000
 
 def small_copy(png: Path, dest: Path, max_bytes: int = DOCS_SHEET_MAX_BYTES) -> Path:
     """``png`` scaled down (area averaging, halving the width until it fits) to a PNG under ``max_bytes``."""
-    from datagen.atomic import atomic_write
+    from datagen.core.files import atomic_write
 
     img = cv2.imread(str(png))
     if img is None:

@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import atomic_write_json
-from datagen.cameras import CameraModel, CameraModelError, from_dict
+from datagen.core.cameras import CameraModel, CameraModelError, from_dict
+from datagen.core.files import atomic_write_json
 
 #: Version written into ``estimate_version``.
 ESTIMATE_VERSION = 1

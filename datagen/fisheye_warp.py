@@ -36,7 +36,7 @@ from typing import Literal
 
 import numpy as np
 
-from datagen.cameras import (
+from datagen.core.cameras import (
     CameraModel,
     Equidistant,
     KannalaBrandt,

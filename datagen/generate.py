@@ -28,9 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from datagen import dataset_io
-from datagen.blender_process import blender_command, blender_env
 from datagen.config import load_config
-from datagen.paths import REPO_ROOT
+from datagen.core.blender_process import blender_command, blender_env
+from datagen.core.paths import REPO_ROOT
 from datagen.sampling import resolve_clips
 
 ENTRY = REPO_ROOT / "datagen" / "__main__.py"

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from datagen.cameras import CameraModel
-from datagen.geometry import transform_points
+from datagen.core.cameras import CameraModel
+from datagen.core.geometry import transform_points
 
 LABEL_VERSION = 1
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from datagen.geometry import look_at_world_to_camera
+from datagen.core.geometry import look_at_world_to_camera
 
 #: Paper A's 16 training views: azimuths 0, 22.5, ..., 337.5 degrees (radians here).
 VIEWS16 = np.radians(np.arange(16) * 22.5)

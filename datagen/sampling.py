@@ -16,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from datagen.calibration import load_calibration
-from datagen.cameras import CameraModel, FisheyeSampler, KannalaBrandt, Pinhole, from_dict
-from datagen.paths import data_dir
+from datagen.core.calibration import load_calibration
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.cameras import CameraModel, KannalaBrandt, Pinhole, from_dict
+from datagen.core.paths import data_dir
 from datagen.rigs import VIEWS16
 
 

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Subset
 
-from datagen.cameras import CameraModelError, from_dict
+from datagen.core.cameras import CameraModelError, from_dict
 from datagen.dataset_io import (
     DatasetError,
     existing_ids,

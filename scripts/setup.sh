@@ -101,4 +101,4 @@ if ! .venv/bin/python -m datagen.data where >/dev/null; then
     log "no complete data directory found: python -m datagen.data fetch (resumable; see docs/data.md)"
     .venv/bin/python -m datagen.data fetch
 fi
-log "done: blender $(blender --version 2>/dev/null | head -n1 | cut -d' ' -f2), .venv, .venv-bpy42, data in $(.venv/bin/python -c 'from datagen.paths import data_dir; print(data_dir())')"
+log "done: blender $(blender --version 2>/dev/null | head -n1 | cut -d' ' -f2), .venv, .venv-bpy42, data in $(.venv/bin/python -c 'from datagen.core.paths import data_dir; print(data_dir())')"

@@ -26,10 +26,11 @@ import numpy as np
 
 from datagen import mocap
 from datagen.body_model import PART_IDS, PART_NAMES
-from datagen.cameras import CameraModel, FisheyeSampler, Pinhole, PinholeSampler
+from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
+from datagen.core.cameras import CameraModel, Pinhole
+from datagen.core.paths import data_path
 from datagen.dataset_io import make_manifest, sample_files, write_manifest, write_sample
 from datagen.labels import make_label
-from datagen.paths import data_path
 from datagen.rigs import body_facing, egocentric_camera, external_camera
 from datagen.sampling import sample_id, sample_seed
 

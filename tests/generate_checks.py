@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from datagen.config import PRESET_DIR
-from datagen.paths import REPO_ROOT
+from datagen.core.paths import REPO_ROOT
 
 CHECKER = REPO_ROOT.parent / "shared" / "tools" / "check_dataset.py"
 PRESETS = ("external_pinhole", "external_fisheye", "egocentric_fisheye")

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from datagen import mocap
-from datagen.paths import data_dir
+from datagen.core.paths import data_dir
 
 #: Short pieces of every shared clip: (file relative to the data dir, first frame, frame count).
 SHORT_CLIPS = [

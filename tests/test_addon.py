@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from datagen import estimate_file as ef
-from datagen.paths import REPO_ROOT, data_dir
+from datagen.core.paths import REPO_ROOT, data_dir
 
 ADDON_DIR = REPO_ROOT / "addon"
 SCRIPTS = Path(__file__).parent / "blender_scripts"
@@ -162,8 +162,8 @@ def test_retarget_mocap(session: SimpleNamespace) -> None:
 @pytest.mark.bpy
 def test_setup_camera_external_and_egocentric(session: SimpleNamespace) -> None:
     from datagen.blender.addon_actions import body_joints
-    from datagen.cameras import from_dict
-    from datagen.geometry import world_to_camera_from_blender
+    from datagen.core.cameras import from_dict
+    from datagen.core.geometry import world_to_camera_from_blender
 
     bpy = session.bpy
     scene = bpy.context.scene
@@ -232,7 +232,7 @@ def test_estimate_image_runs_the_estimator_and_imports(session: SimpleNamespace)
     the last render and its camera go in, the estimate of the body comes back under that camera."""
     from datagen.blender.addon_actions import body_joints, known_camera_of
     from datagen.blender.estimate_import import armature_joints
-    from datagen.geometry import transform_points
+    from datagen.core.geometry import transform_points
     from tests.test_estimate_import import fake_estimator
 
     bpy = session.bpy
@@ -262,8 +262,8 @@ def test_estimate_image_runs_the_estimator_and_imports(session: SimpleNamespace)
 @pytest.mark.bpy
 def test_render_dataset_and_import_round_trip(session: SimpleNamespace) -> None:
     """A real 64x64 sample of the generator, rendered by the operator, imported back (1 mm, 1e-6)."""
-    from datagen.blender_process import BlenderNotFoundError, find_blender
-    from datagen.geometry import blender_camera_matrix_world
+    from datagen.core.blender_process import BlenderNotFoundError, find_blender
+    from datagen.core.geometry import blender_camera_matrix_world
 
     try:
         find_blender()
@@ -320,7 +320,7 @@ def test_dataset_job_progress_and_cancel(session: SimpleNamespace) -> None:
     import time
 
     from datagen.blender import addon_actions as actions
-    from datagen.blender_process import BlenderNotFoundError, find_blender
+    from datagen.core.blender_process import BlenderNotFoundError, find_blender
 
     try:
         find_blender()
@@ -536,7 +536,7 @@ def test_zip_validates_and_installs_as_an_extension(bpy_addon: Any, tmp_path: Pa
 def test_legacy_install_on_blender_34(tmp_path: Path) -> None:
     """The zip installed with preferences.addon_install on the Debian 3.4 binary: register, operators,
     import round trip and a 1-sample dataset rendered from inside the add-on (vendored datagen)."""
-    from datagen.blender_process import blender_command
+    from datagen.core.blender_process import blender_command
 
     zpath = build_zip(tmp_path / "dist")
     out = tmp_path / "result.json"

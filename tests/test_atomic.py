@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from datagen.atomic import atomic_write, atomic_write_json
+from datagen.core.files import atomic_write, atomic_write_json
 
 
 def test_write_replaces_completely(tmp_path: Path) -> None:

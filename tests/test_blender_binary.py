@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from datagen.blender_process import blender_command, run_blender
+from datagen.core.blender_process import blender_command, run_blender
 from tests.blender_checks import assert_checks
 
 pytestmark = pytest.mark.blender_binary
@@ -36,7 +36,7 @@ def test_directory_is_refused(tmp_path: Path) -> None:
 
 def test_bvh_forward_kinematics_matches_blender_34_importer(tmp_path: Path) -> None:
     """Oracle (a) on the Blender 3.4 binary: datagen.mocap runs inside it (numpy from the venv)."""
-    from datagen.paths import data_dir
+    from datagen.core.paths import data_dir
     from tests.bvh_oracle import assert_close
 
     files = sorted((data_dir() / "mocap").rglob("*.bvh"))

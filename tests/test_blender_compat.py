@@ -16,7 +16,7 @@ def test_compat_shim_on_this_bpy() -> None:
 
 def test_only_compat_branches_on_version() -> None:
     """No module outside datagen/blender/compat.py looks at bpy.app.version."""
-    from datagen.paths import REPO_ROOT
+    from datagen.core.paths import REPO_ROOT
 
     offenders = []
     for folder in ("datagen", "pipeline", "addon"):

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from datagen.blender import bootstrap
-from datagen.blender_process import find_blender
-from datagen.paths import REPO_ROOT
+from datagen.core.blender_process import find_blender
+from datagen.core.paths import REPO_ROOT
 
 ENTRY_FILES = ("datagen/__init__.py", "datagen/__main__.py", "datagen/blender/__init__.py",
                "datagen/blender/bootstrap.py")

@@ -23,7 +23,7 @@ import pytest
 
 from datagen import bodies_assets as ba
 from datagen import mocap
-from datagen.paths import REPO_ROOT, data_dir
+from datagen.core.paths import REPO_ROOT, data_dir
 from tests.script_loading import load_script
 
 SCRIPTS = Path(__file__).parent / "blender_scripts"
@@ -498,7 +498,7 @@ def test_build_script_cli_with_the_wheel(tmp_path: Path) -> None:
 @pytest.mark.blender_binary
 @needs_assets
 def test_bodies_in_blender_binary(tmp_path: Path) -> None:
-    from datagen.blender_process import run_blender
+    from datagen.core.blender_process import run_blender
     from tests.blender_scripts.bodies_check import assert_body_checks
 
     out = tmp_path / "bodies.json"
@@ -514,7 +514,7 @@ def test_bodies_in_blender_binary(tmp_path: Path) -> None:
 @needs_assets
 def test_build_script_in_blender_binary(tmp_path: Path) -> None:
     """``blender -b --python blend_templates/build_bodies.py -- --out DIR``, then reopen the files."""
-    from datagen.blender_process import run_blender
+    from datagen.core.blender_process import run_blender
     from tests.blender_scripts.bodies_check import assert_body_checks
 
     proc = run_blender(BUILD_SCRIPT, ["--out", tmp_path], timeout=180)

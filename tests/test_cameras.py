@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 import torch
 
-from datagen import cameras
-from datagen.calibration import CalibrationError, load_calibration, read_kalibr, read_opencv_fisheye
-from datagen.cameras import CameraModelError, FisheyeSampler, from_dict
-from datagen.paths import data_dir
+from datagen.core import cameras
+from datagen.core.calibration import CalibrationError, load_calibration, read_kalibr, read_opencv_fisheye
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.cameras import CameraModelError, from_dict
+from datagen.core.paths import data_dir
 
 TUM_VI = data_dir() / "fisheye" / "opencv_equidistant" / "tum_vi_kalibr_imucam_chain.yaml"
 

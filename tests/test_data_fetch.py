@@ -24,7 +24,7 @@ from urllib.parse import unquote, urlsplit
 
 import pytest
 
-from datagen import paths
+from datagen.core import paths
 from datagen.data import Entry, ManifestError, fetch, load_manifest, verify
 from datagen.data.fetch import resolve_dest, resolve_mirror
 from datagen.data.manifest import MANIFEST_PATH, PARTIAL_DIR, as_manifest, dumps_manifest, parse_only, select

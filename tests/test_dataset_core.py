@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import cameras
 from datagen.config import ConfigError, load_config
-from datagen.geometry import transform_points
+from datagen.core import cameras
+from datagen.core.geometry import transform_points
 from datagen.labels import OCCLUDED, OUTSIDE, VISIBLE, make_label, visibility
 from datagen.rigs import VIEWS16, body_facing, egocentric_camera, external_camera
 from datagen.sampling import PlanError, plan_sample, resolve_clips, sample_seed

@@ -16,7 +16,9 @@ import OpenEXR
 import pytest
 import torch
 
-from datagen import cameras, coco, contact_sheet, dataset_io
+from datagen import coco, contact_sheet, dataset_io
+from datagen.core import cameras
+from datagen.core.paths import REPO_ROOT
 from datagen.dataset_io import (
     DatasetError,
     check_disk_space,
@@ -35,7 +37,6 @@ from datagen.dataset_io import (
     write_sample,
 )
 from datagen.mocap import canonical_joints
-from datagen.paths import REPO_ROOT
 from pipeline.data import PoseDataset, split_by_clip
 from tests.fixtures_dataset import CLIPS, make_synthetic_dataset, tiny_sample
 

@@ -7,8 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from datagen import cameras, demo
-from datagen.geometry import transform_points
+from datagen import demo
+from datagen.core import cameras
+from datagen.core.geometry import transform_points
 
 
 def test_demo_writes_sheet_and_consistent_projections(tmp_path: Path, capsys) -> None:
@@ -48,8 +49,8 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
     the .blend with every estimate, the estimates sheet and the summary."""
     bpy = pytest.importorskip("bpy")
     from datagen.contact_sheet import caption_height
+    from datagen.core.geometry import invert_rigid
     from datagen.estimate_file import read_estimate
-    from datagen.geometry import invert_rigid
     from datagen.mocap import load_target
     from pipeline.models import default_checkpoint
 

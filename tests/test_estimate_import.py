@@ -19,7 +19,7 @@ import pytest
 
 from datagen import estimate_file as ef
 from datagen import mocap
-from datagen.geometry import blender_camera_matrix_world, invert_rigid, transform_points
+from datagen.core.geometry import blender_camera_matrix_world, invert_rigid, transform_points
 
 #: Acceptance of the round trip: joints (metres) and camera matrix entries.
 JOINT_TOL_M, CAMERA_TOL = 1e-3, 1e-6
@@ -176,7 +176,7 @@ def bare_python(folder: Path) -> Path:
 def test_missing_estimator_is_a_clear_error(tmp_path: Path) -> None:
     import sys
 
-    from datagen.paths import REPO_ROOT
+    from datagen.core.paths import REPO_ROOT
 
     img = tmp_path / "i.png"
     img.write_bytes(b"x")

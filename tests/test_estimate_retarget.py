@@ -36,8 +36,8 @@ def truth(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
     bpy = pytest.importorskip("bpy")
     from datagen.blender import addon_actions
     from datagen.blender.estimate_retarget import body_canonical_joints
-    from datagen.cameras import Pinhole
-    from datagen.geometry import look_at_world_to_camera
+    from datagen.core.cameras import Pinhole
+    from datagen.core.geometry import look_at_world_to_camera
     from tests.test_addon import short_clip
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -55,7 +55,7 @@ def truth(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
 
 
 def _estimate(truth: SimpleNamespace, joint_set: str) -> dict:
-    from datagen.geometry import transform_points
+    from datagen.core.geometry import transform_points
 
     if joint_set == "canonical":
         names, world = truth.names, truth.world

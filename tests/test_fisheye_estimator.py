@@ -14,9 +14,9 @@ import pytest
 import torch
 
 from datagen import mocap
-from datagen.cameras import KannalaBrandt, equidistant_focal, from_dict
+from datagen.core.cameras import KannalaBrandt, equidistant_focal, from_dict
+from datagen.core.paths import data_dir
 from datagen.estimate_file import validate_estimate
-from datagen.paths import data_dir
 from pipeline.fisheye.cli import main as cli_main
 from pipeline.fisheye.estimate import estimate_image, letterbox
 from pipeline.fisheye.losses import (
@@ -531,7 +531,7 @@ def test_torchrun_data_parallel_keeps_ranks_in_sync(tmp_path: Path) -> None:
 def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> None:
     """Mirrored samples: the mirrored 3D joints through the mirrored lens project onto the mirrored 2D joints,
     and the image is flipped (checked at the pixels of a joint)."""
-    from datagen.cameras import KannalaBrandt
+    from datagen.core.cameras import KannalaBrandt
     from pipeline.fisheye.experiment import _augmented, load_pool, mirror_permutation
     from pipeline.fisheye.train import PooledBatches, subset_batch
     from tests.fixtures_dataset import make_synthetic_dataset
@@ -564,7 +564,7 @@ def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> No
 @needs_data
 def test_sample_to_input_keeps_projection_exact(tmp_path: Path) -> None:
     """A dataset sample letterboxed to the model input: its 3D joints through the scaled lens land on its 2D joints."""
-    from datagen.cameras import KannalaBrandt
+    from datagen.core.cameras import KannalaBrandt
     from pipeline.data import PoseDataset
     from pipeline.fisheye.estimate import sample_to_input
     from tests.fixtures_dataset import make_synthetic_dataset

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from datagen.cameras import Equidistant, FisheyeSampler, KannalaBrandt, Pinhole, equidistant_focal
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.cameras import Equidistant, KannalaBrandt, Pinhole, equidistant_focal
 from datagen.fisheye_warp import (
     INVALID_MAP,
     EquidistantRender,

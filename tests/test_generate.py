@@ -17,9 +17,9 @@ import pytest
 
 from datagen import dataset_io
 from datagen.__main__ import main
-from datagen.blender_process import blender_env
+from datagen.core.blender_process import blender_env
+from datagen.core.paths import REPO_ROOT
 from datagen.generate import worker_command
-from datagen.paths import REPO_ROOT
 from tests.generate_checks import PRESETS, labels, run_checker, small_config
 
 # ----------------------------------------------------------------------------------------------- bpy wheels

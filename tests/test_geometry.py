@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from datagen.geometry import (
+from datagen.core.geometry import (
     blender_camera_matrix_world,
     invert_rigid,
     look_at_world_to_camera,

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from datagen import body_model as bm
-from datagen.paths import REPO_ROOT, data_dir
+from datagen.core.paths import REPO_ROOT, data_dir
 from tests.script_loading import load_script
 
 SCRIPTS = Path(__file__).parent / "blender_scripts"
@@ -319,7 +319,7 @@ def test_build_script_cli_with_the_wheel(tmp_path: Path) -> None:
 
 @pytest.mark.blender_binary
 def test_mannequin_in_blender_binary(tmp_path: Path) -> None:
-    from datagen.blender_process import run_blender
+    from datagen.core.blender_process import run_blender
     from tests.blender_scripts.mannequin_check import assert_mannequin_checks
 
     out = tmp_path / "mannequin.json"
@@ -333,7 +333,7 @@ def test_mannequin_in_blender_binary(tmp_path: Path) -> None:
 @pytest.mark.blender_binary
 def test_build_script_in_blender_binary(tmp_path: Path) -> None:
     """``blender -b --python blend_templates/build_mannequin.py -- --out FILE.blend``, then reopen the file."""
-    from datagen.blender_process import run_blender
+    from datagen.core.blender_process import run_blender
     from tests.blender_scripts.mannequin_check import assert_blend_checks
 
     blend = tmp_path / "template.blend"

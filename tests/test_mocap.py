@@ -18,8 +18,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from datagen import mocap
+from datagen.core.paths import REPO_ROOT, data_dir
 from datagen.mocap import CMU_SCALE, MocapError
-from datagen.paths import REPO_ROOT, data_dir
 
 FIXTURES = Path(__file__).parent / "data" / "mocap"
 MOCAP = data_dir() / "mocap"
@@ -577,7 +577,7 @@ def test_cli_errors_exit_2(tmp_path: Path) -> None:
 
 def test_leading_reference_frames_are_found() -> None:
     """cgspeed BVHs start with a T-pose frame, Daz-friendly ones with a T-pose and a blend; AMC with motion."""
-    from datagen.paths import data_dir
+    from datagen.core.paths import data_dir
 
     root = data_dir() / "mocap"
     assert mocap.load(root / "cmu_bvh_mb" / "02_01.bvh").leading_reference_frames() == 1

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from datagen import mocap
-from datagen.paths import data_dir
+from datagen.core.paths import data_dir
 from tests.bvh_oracle import assert_close, compare_with_importer, ensure_importer, import_bvh
 
 pytestmark = pytest.mark.bpy

@@ -72,8 +72,8 @@ def test_mannequin_passes_and_scene_state_is_restored(mannequin_scene) -> None: 
     from datagen.blender.mannequin import mannequin_mesh
     from datagen.blender.render import new_camera, render_camera
     from datagen.body_model import PART_IDS
-    from datagen.cameras import KannalaBrandt, Pinhole
-    from datagen.geometry import look_at_world_to_camera, transform_points
+    from datagen.core.cameras import KannalaBrandt, Pinhole
+    from datagen.core.geometry import look_at_world_to_camera, transform_points
 
     scene, arm = mannequin_scene
     mesh = mannequin_mesh(arm)
@@ -131,9 +131,9 @@ def test_mannequin_passes_and_scene_state_is_restored(mannequin_scene) -> None: 
 def test_camera_settings_and_refusals(mannequin_scene) -> None:  # type: ignore[no-untyped-def]
     from datagen.blender import compat
     from datagen.blender.render import configure_camera, new_camera, render_passes
-    from datagen.cameras import KannalaBrandt, Pinhole
+    from datagen.core.cameras import KannalaBrandt, Pinhole
+    from datagen.core.geometry import look_at_world_to_camera, world_to_camera_from_blender
     from datagen.fisheye_warp import EquidistantRender, blender_pinhole_params
-    from datagen.geometry import look_at_world_to_camera, world_to_camera_from_blender
 
     scene, _ = mannequin_scene
     cam = new_camera(scene)
@@ -164,7 +164,7 @@ def test_camera_settings_and_refusals(mannequin_scene) -> None:  # type: ignore[
 
 @pytest.mark.blender_binary
 def test_markers_in_blender_binary(tmp_path: Path) -> None:
-    from datagen.blender_process import run_blender
+    from datagen.core.blender_process import run_blender
     from tests.blender_scripts.render_check import assert_depth_check, assert_marker_check
 
     out = tmp_path / "render.json"

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from datagen import mocap
-from datagen.paths import REPO_ROOT, data_path
+from datagen.core.paths import REPO_ROOT, data_path
 from pipeline.selfocc.frontend_types import Detection2D
 from pipeline.selfocc.pck import HUMANEVA15, group_pck, pck, pck_table_markdown, write_pck_csv
 from pipeline.selfocc.photos import evaluate_photos, load_coco, load_mpii, pck_rows, read_rgb

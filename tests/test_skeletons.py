@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from datagen import mocap
+from datagen.core.paths import data_dir
 from datagen.mocap import Motion, SkeletonError
 from datagen.mocap.skeleton import BUILTIN_DIR
-from datagen.paths import data_dir
 
 FIXTURES = Path(__file__).parent / "data" / "mocap"
 MOCAP = data_dir() / "mocap"

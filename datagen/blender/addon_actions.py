@@ -28,8 +28,8 @@ from datagen.blender import compat
 
 #: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
 from datagen.blender.estimate_import import _unit, apply_camera_model, camera_model_of
-from datagen.cameras import CameraModel, Equidistant, KannalaBrandt, Pinhole
-from datagen.geometry import blender_camera_matrix_world, world_to_camera_from_blender
+from datagen.core.cameras import CameraModel, Equidistant, KannalaBrandt, Pinhole
+from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
 
 
 def retarget_mocap(scene: bpy.types.Scene, motion_path: str | Path, body: str = "mannequin",
@@ -60,7 +60,7 @@ def ui_camera_model(model: str, width: int, height: int, focal_px: float = 0.0, 
     principal point at the image centre; fisheye: Kannala-Brandt with k1, k2 (k3 = k4 = 0) and
     field of view ``fov_deg`` (degrees). Raises CameraModelError for invalid values.
     """
-    from datagen.cameras import equidistant_focal
+    from datagen.core.cameras import equidistant_focal
 
     cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
     if model.upper() == "PINHOLE":
@@ -76,7 +76,7 @@ def ui_camera_model(model: str, width: int, height: int, focal_px: float = 0.0, 
 
 def random_camera_model(model: str, width: int, height: int, seed: int, fov_deg: float = 190.0) -> CameraModel:
     """A random camera like the dataset presets draw (PinholeSampler / paper-B FisheyeSampler)."""
-    from datagen.cameras import FisheyeSampler, PinholeSampler
+    from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
 
     rng = np.random.default_rng(seed)
     if model.upper() == "PINHOLE":
@@ -105,7 +105,7 @@ def camera_pose_for_body(arm_obj: bpy.types.Object | None, egocentric: bool, dis
     from (0, -distance, 1) looking at (0, 0, 1)). Egocentric: 0.2 m ahead of and 0.1 m above the
     head joint, pitched ``pitch_deg`` down (``datagen.rigs.egocentric_camera``); needs a body.
     """
-    from datagen.geometry import look_at_world_to_camera
+    from datagen.core.geometry import look_at_world_to_camera
     from datagen.rigs import body_facing, egocentric_camera, external_camera
 
     if arm_obj is None:
@@ -218,8 +218,8 @@ def render_preview(scene: bpy.types.Scene, camera: bpy.types.Object | None = Non
     camera (spec with ``world_to_camera``) is written to :func:`camera_file_of` so that an estimate
     of it can be placed at the real camera.
     """
-    from datagen.atomic import atomic_write_json
     from datagen.blender.render import render_camera, setup_cycles
+    from datagen.core.files import atomic_write_json
 
     camera = camera or scene.camera
     if camera is None:
@@ -246,7 +246,7 @@ def default_estimate_path(image: str | Path, estimator: str) -> Path:
 def pipeline_checkout() -> Path | None:
     """The PoseSynth checkout this ``datagen`` runs from when it holds the estimators (``pipeline/``),
     to be put on the estimator Python's path; None for an installed add-on (its copy has no pipeline)."""
-    from datagen.paths import REPO_ROOT
+    from datagen.core.paths import REPO_ROOT
 
     return REPO_ROOT if (REPO_ROOT / "pipeline" / "__init__.py").is_file() else None
 
@@ -381,9 +381,9 @@ def start_dataset_job(cfg: Mapping[str, Any], out: str | Path, num: int, seed: i
     ``data_dir``: the data directory passed as ``$POSESYNTH_DATA_DIR``. The command is
     ``datagen.generate.worker_command``'s (one shard of one), with this Blender.
     """
-    from datagen.blender_process import blender_command, blender_env, find_blender
+    from datagen.core.blender_process import blender_command, blender_env, find_blender
+    from datagen.core.paths import DATA_DIR_ENV, REPO_ROOT
     from datagen.generate import ENTRY
-    from datagen.paths import DATA_DIR_ENV, REPO_ROOT
 
     out = Path(out).expanduser().resolve()
     out.mkdir(parents=True, exist_ok=True)

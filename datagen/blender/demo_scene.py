@@ -14,10 +14,10 @@ from typing import Any
 
 import bpy
 
-from datagen.atomic import atomic_write
 from datagen.blender.addon_actions import retarget_mocap
 from datagen.blender.estimate_import import import_estimate
 from datagen.blender.estimate_retarget import retarget_estimate
+from datagen.core.files import atomic_write
 
 
 def build_demo_blend(out: Path, records: Sequence[Any], clip: Path, warn: Callable[[str], None],

@@ -48,8 +48,8 @@ from mathutils import Matrix, Vector
 
 from datagen import estimate_file
 from datagen.blender import compat
-from datagen.cameras import CameraModel, Pinhole, from_dict
-from datagen.geometry import CV_TO_BLENDER_CAMERA, blender_camera_matrix_world
+from datagen.core.cameras import CameraModel, Pinhole, from_dict
+from datagen.core.geometry import CV_TO_BLENDER_CAMERA, blender_camera_matrix_world
 
 #: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
 #: optical axis = world +Y, image right = world +X, image down = world -Z.

@@ -70,7 +70,8 @@ import numpy as np
 from mathutils import Matrix
 
 from datagen.blender import compat
-from datagen.cameras import CameraModel, Equidistant, KannalaBrandt, Pinhole
+from datagen.core.cameras import CameraModel, Equidistant, KannalaBrandt, Pinhole
+from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
 from datagen.fisheye_warp import (
     EquidistantRender,
     blender_pinhole_params,
@@ -82,7 +83,6 @@ from datagen.fisheye_warp import (
     plan_equidistant,
     ray_distance_from_camera_z,
 )
-from datagen.geometry import blender_camera_matrix_world, world_to_camera_from_blender
 
 #: Passes :func:`render_passes` can produce besides rgb/alpha/valid.
 ALL_PASSES = ("rgb", "depth", "mask", "parts", "material")

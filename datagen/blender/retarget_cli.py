@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from datagen import mocap
-from datagen.atomic import atomic_write, atomic_write_json
-from datagen.paths import input_file
+from datagen.core.files import atomic_write, atomic_write_json
+from datagen.core.paths import input_file
 from datagen.retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
 
 BODIES = ("mannequin", "makehuman", "quaternius")

@@ -14,11 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from datagen import cameras, dataset_io, parts
+from datagen import dataset_io, parts
 from datagen.blender.render import render_camera, setup_cycles
 from datagen.blender.scene import build_sample_scene, camera_pose
+from datagen.core import cameras
+from datagen.core.paths import data_dir
 from datagen.labels import make_label
-from datagen.paths import data_dir
 from datagen.sampling import plan_sample, resolve_clips
 
 

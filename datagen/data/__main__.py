@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from datagen.core.paths import DATA_DIR_ENV, FETCH_COMMAND, data_dir, data_dir_origin
 from datagen.data.fetch import MIRROR_ENV, fetch, resolve_dest, resolve_mirror
 from datagen.data.manifest import (
     MANIFEST_PATH,
@@ -27,7 +28,6 @@ from datagen.data.manifest import (
     verify,
 )
 from datagen.data.progress import MIB
-from datagen.paths import DATA_DIR_ENV, FETCH_COMMAND, data_dir, data_dir_origin
 
 ORIGINS = {
     "env": f"${DATA_DIR_ENV}",

@@ -24,9 +24,9 @@ from urllib.error import HTTPError, URLError
 from urllib.parse import urlsplit
 from urllib.request import Request, build_opener
 
+from datagen.core.paths import DATA_DIR_ENV, xdg_data_dir
 from datagen.data.manifest import PARTIAL_DIR, Entry, Manifest, as_manifest, check_file, select, sha256_16
 from datagen.data.progress import Progress
-from datagen.paths import DATA_DIR_ENV, xdg_data_dir
 
 #: Environment variable naming a mirror (``URL/<path>`` is fetched instead of the GitHub URL).
 MIRROR_ENV = "POSESYNTH_DATA_MIRROR"

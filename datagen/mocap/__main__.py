@@ -23,10 +23,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from datagen.core.paths import input_file
 from datagen.mocap import load
 from datagen.mocap.errors import MocapError
 from datagen.mocap.skeleton import SourceMapping, detect_mapping, load_mapping, standing_height
-from datagen.paths import input_file
 
 
 def _parse_scale(text: str | None) -> float | str | None:

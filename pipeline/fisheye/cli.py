@@ -23,9 +23,9 @@ from typing import Any
 
 import torch
 
-from datagen.atomic import atomic_write_json
-from datagen.cameras import FisheyeSampler
-from datagen.paths import input_file
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.files import atomic_write_json
+from datagen.core.paths import input_file
 
 from .losses import AC_KINDS, LossWeights
 from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs

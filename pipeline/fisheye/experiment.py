@@ -44,10 +44,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from datagen.atomic import atomic_write, atomic_write_json
-from datagen.cameras import FisheyeSampler
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.files import atomic_write, atomic_write_json
+from datagen.core.paths import data_path
 from datagen.mocap import load_target
-from datagen.paths import data_path
 
 from .estimate import sample_to_input
 from .losses import LossWeights, total_loss

@@ -37,7 +37,7 @@ from typing import Any
 
 import torch
 
-from datagen.cameras import kannala_brandt_project
+from datagen.core.cameras import kannala_brandt_project
 from pipeline.checkpoint_files import reject_unknown_fields
 
 from .model import CalibrationParameterisation

@@ -48,9 +48,10 @@ import torch
 from torch.utils.data import Dataset
 
 from datagen import mocap
-from datagen.cameras import FisheyeSampler, KannalaBrandt
 from datagen.config import DEFAULTS
-from datagen.paths import data_dir
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.cameras import KannalaBrandt
+from datagen.core.paths import data_dir
 from datagen.rigs import body_facing, egocentric_camera
 from datagen.sampling import sample_seed
 

@@ -37,7 +37,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from datagen.cameras import CameraModelError, FisheyeSampler, check_monotonic, equidistant_focal
+from datagen.core.camera_samplers import FisheyeSampler
+from datagen.core.cameras import CameraModelError, check_monotonic, equidistant_focal
 from pipeline.checkpoint_files import reject_unknown_fields
 
 #: Order of the calibration vector ``calib`` (B, 5).

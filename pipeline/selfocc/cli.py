@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import read_json
-from datagen.paths import input_file
+from datagen.core.files import read_json
+from datagen.core.paths import input_file
 from pipeline.models import default_checkpoint
 
 from . import data
@@ -317,7 +317,7 @@ def default_camera(width: int, height: int, hfov_deg: float = DEFAULT_HFOV_DEG) 
 
 
 def _read_camera(path: Path, width: int, height: int) -> dict[str, Any]:
-    from datagen.cameras import CameraModelError, from_dict
+    from datagen.core.cameras import CameraModelError, from_dict
 
     spec = read_json(path, CliError, "JSON camera spec (--camera)")
     if not isinstance(spec, dict):

@@ -53,8 +53,8 @@ from typing import Any
 import numpy as np
 
 from datagen import mocap
-from datagen.cameras import CameraModel, from_dict
-from datagen.paths import data_dir
+from datagen.core.cameras import CameraModel, from_dict
+from datagen.core.paths import data_dir
 from datagen.rigs import body_facing, external_camera
 
 #: Target joint set of estimator A.

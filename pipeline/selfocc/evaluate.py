@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import atomic_write
+from datagen.core.files import atomic_write
 
 from . import data
 from .lift import procrustes_align

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import atomic_write, atomic_write_json
+from datagen.core.files import atomic_write, atomic_write_json
 
 from .lift import BoneAngleLimits
 from .stage3d import SelfOcc3D, SelfOcc3DConfig

@@ -59,7 +59,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from datagen.atomic import atomic_write, atomic_write_json
+from datagen.core.files import atomic_write, atomic_write_json
 from datagen.mocap import load_target
 from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
 from pipeline.fisheye.losses import heatmap_loss, heatmap_targets

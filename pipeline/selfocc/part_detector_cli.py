@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from datagen.atomic import atomic_write_json
+from datagen.core.files import atomic_write_json
 
 from . import part_detector
 from .part_detector import train_part_detector

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import atomic_write_text
+from datagen.core.files import atomic_write_text
 
 #: HumanEva-15 joint names, in label order (same as ``datagen/skeletons/humaneva15.json``).
 HUMANEVA15 = (

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from datagen.atomic import atomic_write_text
+from datagen.core.files import atomic_write_text
 
 from .frontend import evaluate_front_ends
 from .pck import GROUPS, pck_table_markdown

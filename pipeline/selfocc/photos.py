@@ -44,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from datagen.atomic import read_json
-from datagen.paths import data_path
+from datagen.core.files import read_json
+from datagen.core.paths import data_path
 from pipeline.selfocc.frontend_types import Detection2D
 from pipeline.selfocc.pck import HUMANEVA15, group_pck, pck_table_markdown, write_pck_csv
 
@@ -351,13 +351,13 @@ def main(argv: Sequence[str] | None = None) -> int:
              f"{1000.0 * result['seconds'] / max(len(persons), 1):.0f} ms per person.\n")
     print(table + notes, end="")
     if args.out_md:
-        from datagen.atomic import atomic_write_text
+        from datagen.core.files import atomic_write_text
 
         atomic_write_text(args.out_md, table + notes)
     if args.out_csv:
         write_pck_csv(args.out_csv, rows)
     if args.out_json:
-        from datagen.atomic import atomic_write_json
+        from datagen.core.files import atomic_write_json
 
         atomic_write_json(args.out_json, {"front_end": args.front_end, "skipped": skipped,
                                           "records": result["records"]})

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.cameras import CameraModel, Pinhole, from_dict
+from datagen.core.cameras import CameraModel, Pinhole, from_dict
 
 from . import data
 from .lift import BoneAngleLimits, LiftResult, centred_pixels, lift, mpjpe, procrustes_align

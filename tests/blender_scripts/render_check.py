@@ -34,7 +34,7 @@ MARKER_RADIUS_PX = 1.6
 
 def _local_scales(model: Any, theta: float) -> tuple[float, float]:
     """(radial, tangential) pixels per radian of sphere angle at theta (f = max(fx, fy))."""
-    from datagen.cameras import Pinhole
+    from datagen.core.cameras import Pinhole
 
     f = max(model.fx, model.fy)
     if isinstance(model, Pinhole):
@@ -54,7 +54,7 @@ def marker_layout(model: Any, rng: Any, max_theta_deg: float = 100.0, max_marker
     """
     import numpy as np
 
-    from datagen.cameras import KannalaBrandt
+    from datagen.core.cameras import KannalaBrandt
 
     W, H = model.width, model.height
     theta_cap = math.radians(max_theta_deg)
@@ -161,9 +161,10 @@ def run_marker_check(kind: str = "fisheye", seed: int = 0, size: int = 128, supe
 
     from datagen.blender import compat
     from datagen.blender.render import new_camera, render_camera, render_passes, setup_cycles
-    from datagen.cameras import FisheyeSampler, Pinhole
+    from datagen.core.camera_samplers import FisheyeSampler
+    from datagen.core.cameras import Pinhole
+    from datagen.core.geometry import invert_rigid, look_at_world_to_camera, transform_points
     from datagen.fisheye_warp import EquidistantRender
-    from datagen.geometry import invert_rigid, look_at_world_to_camera, transform_points
 
     rng = np.random.default_rng(seed)
     if kind == "fisheye":
@@ -301,9 +302,9 @@ def run_depth_check(spp: int = 1) -> dict[str, Any]:
 
     from datagen.blender import compat
     from datagen.blender.render import new_camera, render_camera, render_passes, setup_cycles
-    from datagen.cameras import KannalaBrandt, Pinhole
+    from datagen.core.cameras import KannalaBrandt, Pinhole
+    from datagen.core.geometry import look_at_world_to_camera
     from datagen.fisheye_warp import EquidistantRender
-    from datagen.geometry import look_at_world_to_camera
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -390,8 +391,8 @@ def run_timing(size: int = 256, spp: int = 16, denoise: bool = True, supersample
     from datagen.blender import compat
     from datagen.blender.mannequin import apply_appearance, build_mannequin
     from datagen.blender.render import new_camera, render_camera, setup_cycles
-    from datagen.cameras import FisheyeSampler, PinholeSampler
-    from datagen.geometry import look_at_world_to_camera
+    from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
+    from datagen.core.geometry import look_at_world_to_camera
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene

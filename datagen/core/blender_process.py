@@ -16,7 +16,7 @@ import sysconfig
 from collections.abc import Sequence
 from pathlib import Path
 
-from datagen.paths import REPO_ROOT
+from datagen.core.paths import REPO_ROOT
 
 #: Environment variable naming the Blender executable (default: ``blender`` on PATH).
 BLENDER_ENV = "POSESYNTH_BLENDER"

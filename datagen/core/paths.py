@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 
 #: Repository root (the folder that holds ``datagen/``).
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 #: Environment variable that overrides the data directory.
 DATA_DIR_ENV = "POSESYNTH_DATA_DIR"

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.cameras import MAX_FISHEYE_FOV_DEG, CameraModel, CameraModelError, KannalaBrandt, Pinhole
+from datagen.core.cameras import MAX_FISHEYE_FOV_DEG, CameraModel, CameraModelError, KannalaBrandt, Pinhole
 
 __all__ = ["CalibrationError", "kalibr_cameras", "load_calibration", "read_kalibr", "read_opencv_fisheye"]
 
@@ -92,7 +92,7 @@ def _matrix(value: Any, shape: tuple[int, ...], path: Path, name: str) -> np.nda
 def _image_fov_deg(fx: float, fy: float, cx: float, cy: float, k: tuple[float, ...], width: int,
                    height: int) -> float:
     """Field of view covered by the image corners, within the lens's monotonic range."""
-    from datagen.cameras import kannala_brandt_theta
+    from datagen.core.cameras import kannala_brandt_theta
 
     k1, k2, k3, k4 = k
     theta = np.linspace(0.0, math.radians(MAX_FISHEYE_FOV_DEG) / 2, 20001)

@@ -1,0 +1,1 @@
+"""Core: camera models and calibration, geometry, files (atomic writes, the JSON reader), paths."""

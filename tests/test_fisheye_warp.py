@@ -9,19 +9,17 @@ import pytest
 
 from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import Equidistant, KannalaBrandt, Pinhole, equidistant_focal
-from datagen.fisheye_warp import (
+from datagen.render.blender_pinhole import blender_pinhole_params
+from datagen.render.conversions import camera_z_from_ray_distance, linear_to_srgb8, ray_distance_from_camera_z
+from datagen.render.warp import (
     INVALID_MAP,
     EquidistantRender,
-    blender_pinhole_params,
-    camera_z_from_ray_distance,
     fisheye_remap_maps,
     is_native_equidistant,
-    linear_to_srgb8,
     make_warp,
     max_view_angle,
     pixel_grid,
     plan_equidistant,
-    ray_distance_from_camera_z,
     warp_image,
 )
 
@@ -232,7 +230,7 @@ def test_depth_warp_is_exact_on_smooth_surfaces_and_never_blends_edges() -> None
 
 
 def test_depth_edges_thin_objects_and_grazing_ramps() -> None:
-    from datagen.fisheye_warp import smooth_depth_cells
+    from datagen.render.warp import smooth_depth_cells
 
     wall = np.full((8, 12), 4.0)
     finger = wall.copy()

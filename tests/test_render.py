@@ -133,7 +133,8 @@ def test_camera_settings_and_refusals(mannequin_scene) -> None:  # type: ignore[
     from datagen.blender.render import configure_camera, new_camera, render_passes
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera, world_to_camera_from_blender
-    from datagen.fisheye_warp import EquidistantRender, blender_pinhole_params
+    from datagen.render.blender_pinhole import blender_pinhole_params
+    from datagen.render.warp import EquidistantRender
 
     scene, _ = mannequin_scene
     cam = new_camera(scene)

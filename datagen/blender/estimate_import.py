@@ -4,7 +4,7 @@
 becomes
 
 * a **camera object** with the estimate's camera (:func:`apply_camera_model`): a pinhole
-  through :func:`datagen.fisheye_warp.blender_pinhole_params` (lens, sensor width, shifts, pixel
+  through :func:`datagen.render.blender_pinhole.blender_pinhole_params` (lens, sensor width, shifts, pixel
   aspect: exact); a fisheye as a Cycles ``FISHEYE_EQUIDISTANT`` panorama over the W x H image
   with the model's focal length (exact for a native equidistant model; Kannala-Brandt k and a
   principal-point offset are not represented). The exact model is kept as JSON in the camera's
@@ -184,7 +184,7 @@ def apply_camera_model(scene: bpy.types.Scene, camera: bpy.types.Object, model: 
 def camera_model_of(camera: bpy.types.Object, scene: bpy.types.Scene | None = None) -> CameraModel:
     """The exact model of a camera object: its ``posesynth_camera`` property, or (a plain perspective
     camera) the pinhole its lens, sensor, shifts and the scene's resolution give."""
-    from datagen.fisheye_warp import BlenderPinhole
+    from datagen.render.blender_pinhole import BlenderPinhole
 
     if camera is None or camera.type != "CAMERA":
         raise ValueError(f"{getattr(camera, 'name', camera)!r} is not a camera object")

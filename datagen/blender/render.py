@@ -10,13 +10,13 @@ What Blender renders natively, and how the rest is made (measured on 3.4.1, 4.2.
 and 5.0.1, identical on all three):
 
 * **Pinhole**: a perspective camera with ``sensor_fit = 'HORIZONTAL'``, lens, sensor
-  width, shift and pixel aspect (:func:`datagen.fisheye_warp.blender_pinhole_params`)
+  width, shift and pixel aspect (:func:`datagen.render.blender_pinhole.blender_pinhole_params`)
   reproduces any fx, fy, cx, cy exactly. Its Depth pass holds **camera z**.
 * **Equidistant fisheye**: ``FISHEYE_EQUIDISTANT`` on a square W x W image maps
   theta = r_px / (W/2) * fov/2 about ((W-1)/2, (W-1)/2). Its Depth pass holds the
   **ray distance** from the camera centre.
 * **Kannala-Brandt** (and any other fisheye): an equidistant render planned to cover
-  every target pixel (:func:`datagen.fisheye_warp.plan_equidistant`), resampled exactly
+  every target pixel (:func:`datagen.render.warp.plan_equidistant`), resampled exactly
   through the target model's ``unproject`` (:func:`render_kannala_brandt`).
 * Depth, object index and material index are written by Cycles from the first sample
   only, and the first sample goes through the pixel centre: the data passes are exact
@@ -72,17 +72,9 @@ from mathutils import Matrix
 from datagen.blender import compat
 from datagen.core.cameras import CameraModel, Equidistant, KannalaBrandt, Pinhole
 from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
-from datagen.fisheye_warp import (
-    EquidistantRender,
-    blender_pinhole_params,
-    camera_z_from_ray_distance,
-    is_native_equidistant,
-    linear_to_srgb8,
-    make_warp,
-    pixel_grid,
-    plan_equidistant,
-    ray_distance_from_camera_z,
-)
+from datagen.render.blender_pinhole import blender_pinhole_params
+from datagen.render.conversions import camera_z_from_ray_distance, linear_to_srgb8, ray_distance_from_camera_z
+from datagen.render.warp import EquidistantRender, is_native_equidistant, make_warp, pixel_grid, plan_equidistant
 
 #: Passes :func:`render_passes` can produce besides rgb/alpha/valid.
 ALL_PASSES = ("rgb", "depth", "mask", "parts", "material")
@@ -579,10 +571,10 @@ def render_kannala_brandt(scene: bpy.types.Scene, world_to_camera: np.ndarray, k
                           depth_rel_tol: float = 0.05) -> dict[str, Any]:
     """Render a Kannala-Brandt (or any equidistant) fisheye image exactly, with all passes.
 
-    Renders the equidistant fisheye of :func:`datagen.fisheye_warp.plan_equidistant`
+    Renders the equidistant fisheye of :func:`datagen.render.warp.plan_equidistant`
     (``supersample``) from the same pose and resamples every pass into ``kb_model``'s
     image: colour and alpha bilinearly (in linear radiance), depth by the edge-aware
-    bilinear of :func:`datagen.fisheye_warp.warp_image` on the ray distance, then
+    bilinear of :func:`datagen.render.warp.warp_image` on the ray distance, then
     z = distance * ray_z of the target pixel's ray; indices and parts by nearest pixel.
     Pixels beyond the model's fov/2 are invalid: rgb 0, alpha 0, depth inf, indices 0.
 

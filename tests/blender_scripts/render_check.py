@@ -164,7 +164,7 @@ def run_marker_check(kind: str = "fisheye", seed: int = 0, size: int = 128, supe
     from datagen.core.camera_samplers import FisheyeSampler
     from datagen.core.cameras import Pinhole
     from datagen.core.geometry import invert_rigid, look_at_world_to_camera, transform_points
-    from datagen.fisheye_warp import EquidistantRender
+    from datagen.render.warp import EquidistantRender
 
     rng = np.random.default_rng(seed)
     if kind == "fisheye":
@@ -304,7 +304,7 @@ def run_depth_check(spp: int = 1) -> dict[str, Any]:
     from datagen.blender.render import new_camera, render_camera, render_passes, setup_cycles
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera
-    from datagen.fisheye_warp import EquidistantRender
+    from datagen.render.warp import EquidistantRender
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene

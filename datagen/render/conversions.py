@@ -1,0 +1,42 @@
+"""Colour and depth conversions of rendered passes (bpy-free): linear -> sRGB, ray distance <-> camera z."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# =========================================================================== pass post-processing
+
+
+def linear_to_srgb8(rgb: np.ndarray) -> np.ndarray:
+    """8-bit sRGB (H, W, 3) from linear Rec.709 radiance: the sRGB OETF, clipped to [0, 1], rounded.
+
+    Equals Blender's ``Standard`` view transform (exposure 0, gamma 1, no look), without dither.
+    """
+    x = np.clip(np.asarray(rgb, dtype=np.float64), 0.0, 1.0)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+    return np.round(s * 255.0).astype(np.uint8)
+
+
+def ray_z(rays: np.ndarray) -> np.ndarray:
+    """z component of unit rays (..., 3): camera z of a point at ray distance 1."""
+    rays = np.asarray(rays, dtype=np.float64)
+    return rays[..., 2] / np.linalg.norm(rays, axis=-1)
+
+
+def camera_z_from_ray_distance(distance: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """Camera z (OpenCV frame, metres) = ray distance * z of the unit ray; inf stays inf.
+
+    z is negative for surfaces behind the image plane (fisheye, theta > 90 degrees).
+    """
+    d = np.asarray(distance, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        z = d * ray_z(rays)
+    return np.where(np.isfinite(d), z, np.inf).astype(np.float32)
+
+
+def ray_distance_from_camera_z(z: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """Ray distance (metres) = camera z / z of the unit ray (pinhole rays: z > 0); inf stays inf."""
+    z = np.asarray(z, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = z / ray_z(rays)
+    return np.where(np.isfinite(z), d, np.inf).astype(np.float32)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from datagen.body_model import PART_IDS, PART_NAMES
+from datagen.bodies.body_model import PART_IDS, PART_NAMES
 
 __all__ = ["JOINT_PARTS", "PART_IDS", "PART_NAMES", "bone_parts", "joint_part_ids"]
 

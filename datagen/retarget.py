@@ -232,7 +232,7 @@ class BoneMap:
     def load(cls, name_or_path: str | Path) -> BoneMap:
         """Load ``datagen/bone_maps/NAME.json`` or a JSON file path, validated by
         :func:`datagen.bodies_assets.load_bone_map` (which lists every problem of the file)."""
-        from datagen.bodies_assets import BoneMapError, load_bone_map
+        from datagen.bodies.bone_map import BoneMapError, load_bone_map
 
         try:
             asset_map = load_bone_map(name_or_path)

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from datagen import mocap
-from datagen.body_model import PART_IDS, PART_NAMES
+from datagen.bodies.body_model import PART_IDS, PART_NAMES
 from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
 from datagen.core.cameras import CameraModel, Pinhole
 from datagen.core.paths import data_path

@@ -21,8 +21,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from datagen import bodies_assets as ba
 from datagen import mocap
+from datagen.bodies import makehuman as ba
+from datagen.bodies.assets import BodyAssetError, MissingAssetError, asset_path
+from datagen.bodies.bone_map import BONE_MAP_DIR, BoneMapError, Segment, list_bone_maps, load_bone_map
+from datagen.bodies.gltf import QUATERNIUS_FILE, read_glb, read_gltf_skeleton
 from datagen.core.paths import REPO_ROOT, data_dir
 from tests.script_loading import load_script
 
@@ -30,7 +33,7 @@ SCRIPTS = Path(__file__).parent / "blender_scripts"
 BUILD_SCRIPT = REPO_ROOT / "blend_templates" / "build_bodies.py"
 
 HAVE_MAKEHUMAN = all((data_dir() / p).is_file() for p in ba.MAKEHUMAN_FILES.values())
-HAVE_QUATERNIUS = (data_dir() / ba.QUATERNIUS_FILE).is_file()
+HAVE_QUATERNIUS = (data_dir() / QUATERNIUS_FILE).is_file()
 needs_makehuman = pytest.mark.skipif(not HAVE_MAKEHUMAN, reason=f"MakeHuman asset files not in {data_dir()}")
 needs_quaternius = pytest.mark.skipif(not HAVE_QUATERNIUS, reason=f"Quaternius asset file not in {data_dir()}")
 needs_assets = pytest.mark.skipif(not (HAVE_MAKEHUMAN and HAVE_QUATERNIUS), reason=f"asset files not in {data_dir()}")
@@ -48,7 +51,7 @@ def makehuman() -> ba.MakeHumanBody:
 
 def _write_map(tmp_path: Path, **changes: Any) -> Path:
     """A copy of the quaternius map with top-level keys changed (None removes a key)."""
-    data = json.loads((ba.BONE_MAP_DIR / "quaternius.json").read_text())
+    data = json.loads((BONE_MAP_DIR / "quaternius.json").read_text())
     for k, v in changes.items():
         if v is None:
             data.pop(k, None)
@@ -60,24 +63,24 @@ def _write_map(tmp_path: Path, **changes: Any) -> Path:
 
 
 def _bones(**changes: Any) -> dict[str, Any]:
-    bones = json.loads((ba.BONE_MAP_DIR / "quaternius.json").read_text())["bones"]
+    bones = json.loads((BONE_MAP_DIR / "quaternius.json").read_text())["bones"]
     bones.update(changes)
     return bones
 
 
 def test_builtin_bone_maps_load() -> None:
-    assert {"makehuman_cmu_mb", "quaternius"} <= set(ba.list_bone_maps())
-    mh = ba.load_bone_map("makehuman_cmu_mb")
-    q = ba.load_bone_map("quaternius")
+    assert {"makehuman_cmu_mb", "quaternius"} <= set(list_bone_maps())
+    mh = load_bone_map("makehuman_cmu_mb")
+    q = load_bone_map("quaternius")
     assert mh.root == q.root == "Hips"
-    assert mh.bones["LeftArm"] == ba.Segment("l_shoulder", "l_elbow")
-    assert q.bones["UpperArm.L"] == ba.Segment("l_shoulder", "l_elbow")
+    assert mh.bones["LeftArm"] == Segment("l_shoulder", "l_elbow")
+    assert q.bones["UpperArm.L"] == Segment("l_shoulder", "l_elbow")
     assert mh.bones["LeftHandFinger1"] is None and "LThumb" in mh.follow_parent
     assert mh.rest_pose == ba.MAKEHUMAN_FILES["tpose"] and q.rest_pose is None
     assert mh.unrealised == () and set(q.unrealised) == {"neck", "l_toe", "r_toe"}
     assert len(mh.bones) == 31 and len(q.bones) == 49
     # Loading by path gives the same map.
-    assert ba.load_bone_map(ba.BONE_MAP_DIR / "quaternius.json").bones == q.bones
+    assert load_bone_map(BONE_MAP_DIR / "quaternius.json").bones == q.bones
     # The pelvis is the midpoint of the hips on both rigs, as the canonical definition says.
     assert mh.joint_terms()["pelvis"] == ((0.5, "head", "LeftUpLeg"), (0.5, "head", "RightUpLeg"))
     assert set(q.joint_terms()) == set(mocap.canonical_joints()) - set(q.unrealised)
@@ -85,21 +88,21 @@ def test_builtin_bone_maps_load() -> None:
 
 @needs_makehuman
 def test_makehuman_bone_map_matches_the_rig() -> None:
-    rig = ba.read_rig(ba.asset_path(ba.MAKEHUMAN_FILES["rig"]))
-    ba.load_bone_map("makehuman_cmu_mb").check_bones([b.name for b in rig])
-    assert ba.load_bone_map("makehuman_cmu_mb").rest_pose_path().is_file()
+    rig = ba.read_rig(asset_path(ba.MAKEHUMAN_FILES["rig"]))
+    load_bone_map("makehuman_cmu_mb").check_bones([b.name for b in rig])
+    assert load_bone_map("makehuman_cmu_mb").rest_pose_path().is_file()
 
 
 @needs_quaternius
 def test_quaternius_bone_map_matches_the_gltf_joints() -> None:
-    skel = ba.read_gltf_skeleton(ba.asset_path(ba.QUATERNIUS_FILE))
-    ba.load_bone_map("quaternius").check_bones(skel.joint_names)
+    skel = read_gltf_skeleton(asset_path(QUATERNIUS_FILE))
+    load_bone_map("quaternius").check_bones(skel.joint_names)
 
 
 def test_check_bones_lists_both_ways() -> None:
-    bm = ba.load_bone_map("makehuman_cmu_mb")
+    bm = load_bone_map("makehuman_cmu_mb")
     names = [b for b in bm.bones if b != "LThumb"] + ["Tail"]
-    with pytest.raises(ba.BoneMapError, match=r"not in the bone map: \['Tail'\].*not in the rig: \['LThumb'\]"):
+    with pytest.raises(BoneMapError, match=r"not in the bone map: \['Tail'\].*not in the rig: \['LThumb'\]"):
         bm.check_bones(names)
 
 
@@ -129,8 +132,8 @@ def test_check_bones_lists_both_ways() -> None:
 ])
 def test_bone_map_errors_list_the_problems(tmp_path: Path, changes: dict[str, Any], expected: list[str]) -> None:
     path = _write_map(tmp_path, **changes)
-    with pytest.raises(ba.BoneMapError) as info:
-        ba.load_bone_map(path)
+    with pytest.raises(BoneMapError) as info:
+        load_bone_map(path)
     message = str(info.value)
     assert str(path) in message
     for text in expected:
@@ -139,29 +142,29 @@ def test_bone_map_errors_list_the_problems(tmp_path: Path, changes: dict[str, An
 
 def test_bone_map_errors_are_collected(tmp_path: Path) -> None:
     path = _write_map(tmp_path, root="Root", bones=_bones(**{"UpperArm.L": {"head": "x", "tail": "l_elbow"}}))
-    with pytest.raises(ba.BoneMapError) as info:
-        ba.load_bone_map(path)
+    with pytest.raises(BoneMapError) as info:
+        load_bone_map(path)
     assert "unknown canonical joint names" in str(info.value) and "root bone 'Root'" in str(info.value)
 
 
 def test_duplicate_bones_in_the_file_are_reported(tmp_path: Path) -> None:
-    text = (ba.BONE_MAP_DIR / "quaternius.json").read_text()
+    text = (BONE_MAP_DIR / "quaternius.json").read_text()
     text = text.replace('"Root": "follow_parent",', '"Root": "follow_parent",\n    "Hips": "follow_parent",')
     path = tmp_path / "dup.json"
     path.write_text(text)
-    with pytest.raises(ba.BoneMapError, match=r"duplicate keys \(bones listed twice\?\): \['Hips'\]"):
-        ba.load_bone_map(path)
+    with pytest.raises(BoneMapError, match=r"duplicate keys \(bones listed twice\?\): \['Hips'\]"):
+        load_bone_map(path)
 
 
 def test_unknown_bone_map_name_and_bad_json(tmp_path: Path) -> None:
-    with pytest.raises(ba.BoneMapError, match=r"unknown bone map 'nope'.*quaternius"):
-        ba.load_bone_map("nope")
+    with pytest.raises(BoneMapError, match=r"unknown bone map 'nope'.*quaternius"):
+        load_bone_map("nope")
     bad = tmp_path / "bad.json"
     bad.write_text("{")
-    with pytest.raises(ba.BoneMapError, match="not valid JSON"):
-        ba.load_bone_map(bad)
-    with pytest.raises(ba.BoneMapError, match="not found"):
-        ba.load_bone_map(tmp_path / "absent.json")
+    with pytest.raises(BoneMapError, match="not valid JSON"):
+        load_bone_map(bad)
+    with pytest.raises(BoneMapError, match="not found"):
+        load_bone_map(tmp_path / "absent.json")
 
 
 # =========================================================================== MakeHuman files (bpy-free)
@@ -169,11 +172,11 @@ def test_unknown_bone_map_name_and_bad_json(tmp_path: Path) -> None:
 
 @needs_makehuman
 def test_obj_and_vertex_groups() -> None:
-    obj = ba.read_obj(ba.asset_path(ba.MAKEHUMAN_FILES["mesh"]))
+    obj = ba.read_obj(asset_path(ba.MAKEHUMAN_FILES["mesh"]))
     assert obj.vertices.shape == (19158, 3) and obj.uvs.shape == (21334, 2)
     assert len(obj.face_sizes) == 18486 and set(obj.face_sizes.tolist()) == {4}
     assert len(obj.groups) == 139 and obj.groups[0] == "body"  # 172 "g" lines, 139 distinct names
-    groups = ba.read_vertex_groups(ba.asset_path(ba.MAKEHUMAN_FILES["vertex_groups"]))
+    groups = ba.read_vertex_groups(asset_path(ba.MAKEHUMAN_FILES["vertex_groups"]))
     assert np.array_equal(groups["body"], np.arange(13380))
     cubes, helpers = groups["JointCubes"], groups["HelperGeometry"]
     assert len(cubes) == 1000 and len(helpers) == 226 + 4552
@@ -255,7 +258,7 @@ def test_makehuman_body(makehuman: ba.MakeHumanBody) -> None:
 @needs_makehuman
 def test_tpose_rotations() -> None:
     rot = ba.tpose_rotations()
-    assert len(rot) == 10 and set(rot) <= {b for b in ba.load_bone_map("makehuman_cmu_mb").bones}
+    assert len(rot) == 10 and set(rot) <= {b for b in load_bone_map("makehuman_cmu_mb").bones}
     assert rot["LeftArm"] == pytest.approx((0.0, 0.0, math.radians(25.0)), abs=1e-6)
     for left, right in (("LeftArm", "RightArm"), ("LeftShoulder", "RightShoulder"), ("LHipJoint", "RHipJoint")):
         assert rot[left][2] == pytest.approx(-rot[right][2])
@@ -264,10 +267,10 @@ def test_tpose_rotations() -> None:
 def test_read_pose_refuses_what_it_cannot_apply(tmp_path: Path) -> None:
     p = tmp_path / "pose.json"
     p.write_text(json.dumps({"bone_rotations": {"A": [1.0, 0.0, 0.0, 0.0]}, "bone_translations": {}}))
-    with pytest.raises(ba.BodyAssetError, match=r"only XYZ Euler rotations.*\['A'\]"):
+    with pytest.raises(BodyAssetError, match=r"only XYZ Euler rotations.*\['A'\]"):
         ba.read_pose(p)
     p.write_text(json.dumps({"bone_rotations": {}, "bone_translations": {"root": [0, 0, 1]}}))
-    with pytest.raises(ba.BodyAssetError, match="translations are not supported"):
+    with pytest.raises(BodyAssetError, match="translations are not supported"):
         ba.read_pose(p)
 
 
@@ -279,7 +282,7 @@ def test_placement_strategies() -> None:
     assert np.allclose(P(ba.JointPlacement("MEAN", vertex_indices=(1, 2)), V, groups), [1.0, 2.0, 0.0])
     assert np.allclose(P(ba.JointPlacement("VERTEX", vertex_indices=(3,), offset=(0, 0, 1)), V, groups), [0, 0, 7])
     assert np.allclose(P(ba.JointPlacement("XYZ", vertex_indices=(1, 2, 3)), V, groups), [2, 4, 6])
-    with pytest.raises(ba.BodyAssetError, match="joint-y"):
+    with pytest.raises(BodyAssetError, match="joint-y"):
         P(ba.JointPlacement("CUBE", cube_name="joint-y"), V, groups)
 
 
@@ -292,18 +295,18 @@ def test_read_rig_orders_and_validates(tmp_path: Path) -> None:
     p.write_text(json.dumps({"c": bone("b"), "b": bone("a"), "a": bone(""), "d": bone("a")}))
     assert [b.name for b in ba.read_rig(p)] == ["a", "b", "c", "d"]
     p.write_text(json.dumps({"bones": {"a": bone(""), "b": bone("z")}, "version": 110}))
-    with pytest.raises(ba.BodyAssetError, match=r"parent is not in the rig: \['b -> z'\]"):
+    with pytest.raises(BodyAssetError, match=r"parent is not in the rig: \['b -> z'\]"):
         ba.read_rig(p)
     p.write_text(json.dumps({"a": bone(""), "b": bone("c"), "c": bone("b")}))
-    with pytest.raises(ba.BodyAssetError, match=r"parent cycle: \['b', 'c'\]"):
+    with pytest.raises(BodyAssetError, match=r"parent cycle: \['b', 'c'\]"):
         ba.read_rig(p)
     p.write_text(json.dumps({"a": {**bone(""), "head": {"strategy": "MAGIC"}}}))
-    with pytest.raises(ba.BodyAssetError, match="unknown strategy 'MAGIC'"):
+    with pytest.raises(BodyAssetError, match="unknown strategy 'MAGIC'"):
         ba.read_rig(p)
 
 
 def test_rig_weight_mismatch_lists_the_bones() -> None:
-    with pytest.raises(ba.BodyAssetError) as info:
+    with pytest.raises(BodyAssetError) as info:
         ba.check_rig_weights(["Hips", "LThumb", "Spine"], ["Hips", "Spine", "Tail", "Ear"])
     assert "rig bones missing from the weights: ['LThumb']" in str(info.value)
     assert "weights naming bones not in the rig: ['Ear', 'Tail']" in str(info.value)
@@ -320,16 +323,16 @@ def test_load_makehuman_reports_weight_mismatch(tmp_path: Path) -> None:
     weights = json.loads((data_dir() / ba.MAKEHUMAN_FILES["weights"]).read_text())
     weights["weights"]["Tail"] = weights["weights"].pop("LThumb")
     (tmp_path / ba.MAKEHUMAN_FILES["weights"]).write_text(json.dumps(weights))
-    with pytest.raises(ba.BodyAssetError, match=r"missing from the weights: \['LThumb'\].*not in the rig: \['Tail'\]"):
+    with pytest.raises(BodyAssetError, match=r"missing from the weights: \['LThumb'\].*not in the rig: \['Tail'\]"):
         ba.load_makehuman(tmp_path)
 
 
 def test_missing_asset_names_the_file_and_the_data_dir(tmp_path: Path) -> None:
-    with pytest.raises(ba.MissingAssetError) as info:
+    with pytest.raises(MissingAssetError) as info:
         ba.load_makehuman(tmp_path)
     assert "bodies/makehuman/base.obj" in str(info.value) and str(tmp_path) in str(info.value)
     with pytest.raises(FileNotFoundError, match=r"modular_men_Casual\.glb.*" + re.escape(str(tmp_path))):
-        ba.asset_path(ba.QUATERNIUS_FILE, tmp_path)
+        asset_path(QUATERNIUS_FILE, tmp_path)
 
 
 # =========================================================================== Quaternius file (bpy-free)
@@ -337,10 +340,10 @@ def test_missing_asset_names_the_file_and_the_data_dir(tmp_path: Path) -> None:
 
 @needs_quaternius
 def test_gltf_skeleton() -> None:
-    path = ba.asset_path(ba.QUATERNIUS_FILE)
-    doc, binary = ba.read_glb(path)
+    path = asset_path(QUATERNIUS_FILE)
+    doc, binary = read_glb(path)
     assert doc["asset"]["version"] == "2.0" and len(binary) > 100_000 and "animations" not in doc
-    skel = ba.read_gltf_skeleton(path)
+    skel = read_gltf_skeleton(path)
     assert len(skel.joint_names) == 49 and skel.parents["Root"] is None and skel.parents["Hips"] == "Root"
     assert {"Hips", "Abdomen", "Torso", "Chest", "Neck", "Head", "UpperArm.L", "LowerLeg.R", "Thumb3.L"} \
         <= set(skel.joint_names)
@@ -353,15 +356,15 @@ def test_gltf_skeleton() -> None:
     # T-pose rest: the arm chain is horizontal.
     d = P["Hand.L"] - P["UpperArm.L"]
     assert abs(d[2]) / np.linalg.norm(d) < 0.05
-    with pytest.raises(ba.BodyAssetError, match="no skin 7"):
-        ba.read_gltf_skeleton(path, skin=7)
+    with pytest.raises(BodyAssetError, match="no skin 7"):
+        read_gltf_skeleton(path, skin=7)
 
 
 def test_read_glb_refuses_other_files(tmp_path: Path) -> None:
     p = tmp_path / "x.glb"
     p.write_bytes(b"not a glb file at all")
-    with pytest.raises(ba.BodyAssetError, match="not a binary glTF"):
-        ba.read_glb(p)
+    with pytest.raises(BodyAssetError, match="not a binary glTF"):
+        read_glb(p)
 
 
 # =========================================================================== Blender (bpy wheel)
@@ -421,9 +424,9 @@ def test_build_body_errors(tmp_path: Path) -> None:
     assert {"mannequin", "makehuman", "quaternius"} <= set(bodies.body_kinds())
     with pytest.raises(ValueError, match=r"unknown body kind 'robot'.*makehuman"):
         bodies.build_body("robot")
-    with pytest.raises(ba.MissingAssetError, match=r"base\.obj.*" + re.escape(str(tmp_path))):
+    with pytest.raises(MissingAssetError, match=r"base\.obj.*" + re.escape(str(tmp_path))):
         bodies.build_body("makehuman", data_dir=tmp_path)
-    with pytest.raises(ba.MissingAssetError, match=r"modular_men_Casual\.glb.*" + re.escape(str(tmp_path))):
+    with pytest.raises(MissingAssetError, match=r"modular_men_Casual\.glb.*" + re.escape(str(tmp_path))):
         bodies.build_body("quaternius", data_dir=tmp_path)
     assert len(bpy.data.objects) == 0
 
@@ -436,7 +439,7 @@ def test_mannequin_hook() -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = bodies.build_body("mannequin")
     assert arm.type == "ARMATURE" and arm[bodies.BODY_PROP] == "mannequin"
-    if (ba.BONE_MAP_DIR / "mannequin.json").is_file():
+    if (BONE_MAP_DIR / "mannequin.json").is_file():
         assert arm[bodies.BONE_MAP_PROP] == "mannequin"
     bpy.ops.wm.read_factory_settings(use_empty=True)
 

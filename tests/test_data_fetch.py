@@ -349,10 +349,12 @@ def test_manifest_matches_the_data_dir() -> None:
 
 
 def test_demo_files_are_in_the_manifest() -> None:
-    from datagen import bodies_assets, config, demo
+    from datagen import config, demo
+    from datagen.bodies import makehuman as bodies_assets
+    from datagen.bodies.gltf import QUATERNIUS_FILE
 
     listed = {e.path for e in load_manifest().entries}
-    named = [demo.DEFAULT_CLIP.as_posix(), demo.DEFAULT_PHOTO.as_posix(), bodies_assets.QUATERNIUS_FILE,
+    named = [demo.DEFAULT_CLIP.as_posix(), demo.DEFAULT_PHOTO.as_posix(), QUATERNIUS_FILE,
              *bodies_assets.MAKEHUMAN_FILES.values()]
     assert [p for p in named if p not in listed] == []
     for pattern in config.DEFAULTS["motion"]["clips"]:

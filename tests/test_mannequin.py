@@ -16,8 +16,11 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from datagen import body_model as bm
+from datagen.bodies import body_model as bm
+from datagen.bodies.appearance import MONK_SKIN_TONES, sample_appearance, sample_skin_tone
+from datagen.bodies.body_mesh import BodyMesh, build_body_mesh
 from datagen.core.paths import REPO_ROOT, data_dir
+from datagen.render.conversions import hex_to_linear, srgb_to_linear
 from tests.script_loading import load_script
 
 SCRIPTS = Path(__file__).parent / "blender_scripts"
@@ -169,7 +172,7 @@ def test_bones_have_length_and_connect_where_child_starts_at_tail() -> None:
         assert name not in connected
 
 
-def _signed_volumes(mesh: bm.BodyMesh) -> dict[int, float]:
+def _signed_volumes(mesh: BodyMesh) -> dict[int, float]:
     v = mesh.vertices
     vols: dict[int, float] = {}
     for fc in mesh.faces:
@@ -182,7 +185,7 @@ def _signed_volumes(mesh: bm.BodyMesh) -> dict[int, float]:
 @pytest.mark.parametrize("height,seed", [(1.75, None), (1.5, 8), (2.05, 9)])
 def test_body_mesh(height: float, seed: int | None) -> None:
     body = bm.make_body_model(height, seed)
-    mesh = bm.build_body_mesh(body)
+    mesh = build_body_mesh(body)
     V = len(mesh.vertices)
     assert 5000 <= V <= 20000
     assert mesh.weights.shape == (V, 31) and mesh.part_ids.shape == (V,)
@@ -208,7 +211,7 @@ def test_body_mesh(height: float, seed: int | None) -> None:
 
 def test_weights_blend_over_joints() -> None:
     body = bm.make_body_model(1.75)
-    mesh = bm.build_body_mesh(body)
+    mesh = build_body_mesh(body)
     col = {n: i for i, n in enumerate(bm.JOINT_NAMES)}
     W = mesh.weights
     arm = mesh.part_ids == bm.PART_IDS["left_upper_arm"]
@@ -230,35 +233,35 @@ def test_weights_blend_over_joints() -> None:
 
 def test_mesh_is_deterministic_and_detail_scales() -> None:
     body = bm.make_body_model(1.75, 1)
-    a, b = bm.build_body_mesh(body), bm.build_body_mesh(body)
+    a, b = build_body_mesh(body), build_body_mesh(body)
     assert np.array_equal(a.vertices, b.vertices) and a.faces == b.faces and np.array_equal(a.weights, b.weights)
-    coarse = bm.build_body_mesh(body, detail=0.6)
+    coarse = build_body_mesh(body, detail=0.6)
     assert len(coarse.vertices) < 0.6 * len(a.vertices)
     with pytest.raises(ValueError, match="detail"):
-        bm.build_body_mesh(body, detail=0)
+        build_body_mesh(body, detail=0)
 
 
 def test_skin_tones_and_appearance() -> None:
     lum = np.array([0.2126, 0.7152, 0.0722])
-    lightest, darkest = (float(lum @ bm.hex_to_linear(bm.MONK_SKIN_TONES[i])) for i in (0, -1))
+    lightest, darkest = (float(lum @ hex_to_linear(MONK_SKIN_TONES[i])) for i in (0, -1))
     assert lightest > 0.8 and darkest < 0.03
     rng = np.random.default_rng(0)
     seen = []
     for _ in range(300):
-        rgb, t = bm.sample_skin_tone(rng)
+        rgb, t = sample_skin_tone(rng)
         y = float(lum @ np.array(rgb))
         assert 0.0 <= t <= 1.0
         assert darkest * 0.9 <= y <= lightest * 1.1
         assert rgb[0] >= rgb[2]  # skin is warm: red above blue
         seen.append(y)
     assert max(seen) > 0.5 * lightest and min(seen) < 3 * darkest  # the whole range is drawn
-    a, b, c = bm.sample_appearance(3), bm.sample_appearance(3), bm.sample_appearance(4)
+    a, b, c = sample_appearance(3), sample_appearance(3), sample_appearance(4)
     assert a == b and a != c
     assert set(a.colours) == set(bm.MATERIAL_GROUPS) == set(a.roughness)
     assert all(0.0 <= x <= 1.0 for rgb in a.colours.values() for x in rgb)
     # the same int seed gives the body and its appearance independent streams
-    assert bm.sample_appearance(3).skin_tone_t != float(np.random.default_rng(3).uniform())
-    assert bm.srgb_to_linear((1.0, 0.5, 0.0)) == pytest.approx((1.0, 0.21404, 0.0), abs=1e-5)
+    assert sample_appearance(3).skin_tone_t != float(np.random.default_rng(3).uniform())
+    assert srgb_to_linear((1.0, 0.5, 0.0)) == pytest.approx((1.0, 0.21404, 0.0), abs=1e-5)
 
 
 def test_mirror_name() -> None:

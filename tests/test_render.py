@@ -71,7 +71,7 @@ def test_mannequin_passes_and_scene_state_is_restored(mannequin_scene) -> None: 
     from datagen.blender import compat
     from datagen.blender.mannequin import mannequin_mesh
     from datagen.blender.render import new_camera, render_camera
-    from datagen.body_model import PART_IDS
+    from datagen.bodies.body_model import PART_IDS
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera, transform_points
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import body_model
+from datagen.bodies import body_model
 from datagen.retarget import (
     BoneMap,
     RetargetError,

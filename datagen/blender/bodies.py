@@ -45,8 +45,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from datagen import bodies_assets as ba
 from datagen.blender.context import edit_mode
+from datagen.bodies import makehuman as ba
+from datagen.bodies.assets import BodyAssetError, asset_path
+from datagen.bodies.bone_map import BONE_MAP_DIR, BoneMap, load_bone_map
+from datagen.bodies.gltf import QUATERNIUS_FILE, read_gltf_skeleton
 
 #: Custom property with the body kind.
 BODY_PROP = "posesynth_body"
@@ -207,12 +210,12 @@ def body_meshes(arm_obj: bpy.types.Object) -> list[bpy.types.Object]:
                   key=lambda o: o.name)
 
 
-def bone_map_of(arm_obj: bpy.types.Object) -> ba.BoneMap:
+def bone_map_of(arm_obj: bpy.types.Object) -> BoneMap:
     """The bone map named by the armature's ``posesynth_bone_map`` property."""
     name = arm_obj.get(BONE_MAP_PROP)
     if not name:
         raise ValueError(f"{arm_obj.name!r} has no {BONE_MAP_PROP!r} custom property")
-    return ba.load_bone_map(str(name))
+    return load_bone_map(str(name))
 
 
 # --------------------------------------------------------------------------- poses
@@ -271,7 +274,7 @@ def build_makehuman(data_dir: str | Path | None = None, name: str = "MakeHuman",
     disagree (the bones are listed).
     """
     body = ba.load_makehuman(data_dir)
-    bone_map = ba.load_bone_map(MAKEHUMAN_BONE_MAP)
+    bone_map = load_bone_map(MAKEHUMAN_BONE_MAP)
     bone_map.check_bones([b.name for b in body.bones], where="MakeHuman rig vs ")
     coll = _target_collection(collection)
 
@@ -356,9 +359,9 @@ def _import_gltf(path: Path) -> list[bpy.types.Object]:
         with _numpy_bool_alias():
             result = bpy.ops.import_scene.gltf(filepath=str(path), **options)
     except RuntimeError as exc:
-        raise ba.BodyAssetError(f"{path}: Blender's glTF importer failed: {exc}") from exc
+        raise BodyAssetError(f"{path}: Blender's glTF importer failed: {exc}") from exc
     if "FINISHED" not in result:
-        raise ba.BodyAssetError(f"{path}: Blender's glTF importer returned {result}")
+        raise BodyAssetError(f"{path}: Blender's glTF importer returned {result}")
     new = [o for o in bpy.data.objects if o not in before]
     for o in view_layer.objects:
         o.select_set(o in selected, view_layer=view_layer)
@@ -373,7 +376,7 @@ def _facing_rotation(forward: np.ndarray) -> Matrix:
     return Matrix.Rotation(quarter * math.pi / 2, 4, "Z")
 
 
-def _tail_targets(arm: bpy.types.Armature, bone_map: ba.BoneMap, ends: Mapping[str, Vector]) -> dict[str, Vector]:
+def _tail_targets(arm: bpy.types.Armature, bone_map: BoneMap, ends: Mapping[str, Vector]) -> dict[str, Vector]:
     """Where each (edit) bone's tail should go: its end site, its one child, or the child on its canonical chain.
 
     A bone with several children points to the child whose subtree holds the
@@ -422,9 +425,9 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
     for the leaves, otherwise the child that continues the bone's canonical
     chain (rolls kept). Weights are normalised.
     """
-    path = ba.asset_path(ba.QUATERNIUS_FILE, data_dir)
-    skeleton = ba.read_gltf_skeleton(path)
-    bone_map = ba.load_bone_map(QUATERNIUS_BONE_MAP)
+    path = asset_path(QUATERNIUS_FILE, data_dir)
+    skeleton = read_gltf_skeleton(path)
+    bone_map = load_bone_map(QUATERNIUS_BONE_MAP)
     bone_map.check_bones(skeleton.joint_names, where=f"{path.name} joints vs ")
     coll = _target_collection(collection)
     actions_before = set(bpy.data.actions)
@@ -434,15 +437,15 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
     new = _import_gltf(path)
     arms = [o for o in new if o.type == "ARMATURE"]
     if len(arms) != 1:
-        raise ba.BodyAssetError(f"{path}: expected one armature, the importer made {[o.name for o in arms]}")
+        raise BodyAssetError(f"{path}: expected one armature, the importer made {[o.name for o in arms]}")
     arm_obj = arms[0]
     meshes = [o for o in new if o.type == "MESH"
               and any(m.type == "ARMATURE" and m.object == arm_obj for m in o.modifiers)]
     if not meshes:
-        raise ba.BodyAssetError(f"{path}: no mesh is deformed by the armature {arm_obj.name!r}")
+        raise BodyAssetError(f"{path}: no mesh is deformed by the armature {arm_obj.name!r}")
     missing = [b for b in skeleton.joint_names if b not in arm_obj.data.bones]
     if missing:
-        raise ba.BodyAssetError(f"{path}: the imported armature lacks the joints {missing}")
+        raise BodyAssetError(f"{path}: the imported armature lacks the joints {missing}")
 
     # No animation, bind pose = rest.
     for o in [arm_obj, *meshes]:
@@ -522,7 +525,7 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
             eb.use_connect = False
     for m in meshes:
         _normalise_weights(m, skeleton.joint_names)
-    _tag(arm_obj, meshes, [ba.QUATERNIUS_FILE])
+    _tag(arm_obj, meshes, [QUATERNIUS_FILE])
     arm_obj[BODY_PROP] = "quaternius"
     arm_obj[BONE_MAP_PROP] = QUATERNIUS_BONE_MAP
     return arm_obj
@@ -552,4 +555,4 @@ def _build_mannequin_kind(data_dir: str | Path | None = None, name: str = "Manne
 register_body("makehuman", _build_makehuman_kind, MAKEHUMAN_BONE_MAP, "MakeHuman")
 register_body("quaternius", _build_quaternius_kind, QUATERNIUS_BONE_MAP, "Quaternius")
 register_body("mannequin", _build_mannequin_kind,
-              "mannequin" if (ba.BONE_MAP_DIR / "mannequin.json").is_file() else None, "Mannequin")
+              "mannequin" if (BONE_MAP_DIR / "mannequin.json").is_file() else None, "Mannequin")

@@ -40,16 +40,9 @@ import numpy as np
 
 from datagen.blender import compat
 from datagen.blender.context import edit_mode
-from datagen.body_model import (
-    DEFAULT_HEIGHT,
-    MATERIAL_GROUPS,
-    PART_NAMES,
-    BodyMesh,
-    BodyModel,
-    build_body_mesh,
-    make_body_model,
-    sample_appearance,
-)
+from datagen.bodies.appearance import sample_appearance
+from datagen.bodies.body_mesh import BodyMesh, build_body_mesh
+from datagen.bodies.body_model import DEFAULT_HEIGHT, MATERIAL_GROUPS, PART_NAMES, BodyModel, make_body_model
 
 #: Value of the ``posesynth_body`` custom property of a mannequin armature.
 BODY_KIND = "mannequin"

@@ -138,7 +138,7 @@ def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind
             if mat is not None and mat.get("posesynth_material_group") in ("upper_clothing", "lower_clothing"):
                 _clothing_texture(mat, rng)
         return
-    from datagen.body_model import sample_skin_tone
+    from datagen.bodies.appearance import sample_skin_tone
 
     skin = tuple(float(c) for c in sample_skin_tone(rng)[0])
     for mesh_obj in meshes:

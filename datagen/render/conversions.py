@@ -1,6 +1,8 @@
-"""Colour and depth conversions of rendered passes (bpy-free): linear -> sRGB, ray distance <-> camera z."""
+"""Colour and depth conversions (bpy-free): linear <-> sRGB, hex colours, ray distance <-> camera z."""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -40,3 +42,18 @@ def ray_distance_from_camera_z(z: np.ndarray, rays: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         d = z / ray_z(rays)
     return np.where(np.isfinite(z), d, np.inf).astype(np.float32)
+
+
+def srgb_to_linear(c: Sequence[float]) -> tuple[float, float, float]:
+    """sRGB (0..1, display-encoded) to linear RGB (IEC 61966-2-1), what Blender colour sockets take."""
+    out = []
+    for x in c[:3]:
+        x = float(x)
+        out.append(x / 12.92 if x <= 0.04045 else ((x + 0.055) / 1.055) ** 2.4)
+    return out[0], out[1], out[2]
+
+
+def hex_to_linear(h: str) -> tuple[float, float, float]:
+    """``"rrggbb"`` sRGB hex to linear RGB."""
+    h = h.lstrip("#")
+    return srgb_to_linear([int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)])

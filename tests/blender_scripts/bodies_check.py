@@ -67,8 +67,10 @@ def measure_body(arm_obj: Any, data_dir: str | None = None) -> dict[str, Any]:
     import numpy as np
     from mathutils import Quaternion
 
-    from datagen import bodies_assets as ba
     from datagen.blender import bodies, compat
+    from datagen.bodies import makehuman as ba
+    from datagen.bodies.assets import asset_path
+    from datagen.bodies.gltf import QUATERNIUS_FILE, read_gltf_skeleton
 
     arm = arm_obj.data
     out: dict[str, Any] = {"name": arm_obj.name, "version": list(compat.BLENDER_VERSION)}
@@ -166,7 +168,7 @@ def measure_body(arm_obj: Any, data_dir: str | None = None) -> dict[str, Any]:
     bodies.clear_pose(arm_obj)
 
     if out["props"][bodies.BODY_PROP] == "quaternius":
-        skel = ba.read_gltf_skeleton(ba.asset_path(ba.QUATERNIUS_FILE, data_dir))
+        skel = read_gltf_skeleton(asset_path(QUATERNIUS_FILE, data_dir))
         r0 = np.asarray(arm.bones[bone_map.root].head_local)
         g0 = skel.positions[bone_map.root]
         out["gltf_joint_error_m"] = float(max(np.linalg.norm((np.asarray(arm.bones[j].head_local) - r0)

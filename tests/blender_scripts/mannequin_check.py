@@ -92,9 +92,10 @@ def run_mannequin_checks(height: float = 1.68, seed: int | None = 7) -> dict[str
     import bpy
     import numpy as np
 
-    from datagen import body_model as bm
     from datagen.blender import compat
     from datagen.blender.mannequin import apply_appearance, build_mannequin, mannequin_mesh
+    from datagen.bodies import body_model as bm
+    from datagen.bodies.body_mesh import build_body_mesh
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     out: dict[str, Any] = {"version": list(compat.BLENDER_VERSION), "height": height, "seed": seed}
@@ -133,7 +134,7 @@ def run_mannequin_checks(height: float = 1.68, seed: int | None = 7) -> dict[str
     out["stray_groups"] = stray
     out["weight_sum_min"] = float(sums.min())
     out["weight_sum_max"] = float(sums.max())
-    mesh_ref = bm.build_body_mesh(body)
+    mesh_ref = build_body_mesh(body)
     out["weights_match_model"] = float(np.abs(W - mesh_ref.weights).max())
     out["bones_with_weights"] = sorted(n for i, n in enumerate(bm.JOINT_NAMES) if W[:, i].max() > 0)
     out["materials"] = [m.name for m in me.materials]
@@ -181,7 +182,7 @@ def run_mannequin_checks(height: float = 1.68, seed: int | None = 7) -> dict[str
 
 def assert_mannequin_checks(out: dict[str, Any]) -> None:
     """The expectations every Blender version must meet."""
-    from datagen import body_model as bm
+    from datagen.bodies import body_model as bm
 
     h = out["height"]
     assert out["bone_names"] == list(bm.JOINT_NAMES), out["bone_names"]

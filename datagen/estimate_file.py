@@ -23,7 +23,7 @@ Other keys are allowed and kept (like labels, extra fields are welcome).
 
 Skeletons: without ``parents``, the hierarchy comes from the known joint sets — the
 canonical set (:func:`datagen.mocap.canonical_parents`) and every target set in
-``datagen/skeletons/*.json`` (``xr_egopose16``, ``humaneva15``, ...). A subset of a known
+``datagen/mocap/skeletons/*.json`` (``xr_egopose16``, ``humaneva15``, ...). A subset of a known
 set (any order) works too: each joint's parent is its nearest ancestor that is present.
 
 :func:`estimate_from_label` turns a dataset label into an estimate (estimator
@@ -78,7 +78,7 @@ class EstimateFileError(ValueError):
 def known_skeletons() -> dict[str, tuple[tuple[str, ...], tuple[int, ...]]]:
     """The known joint sets: ``{name: (joint names, parent indices)}`` (-1 = root).
 
-    ``canonical`` first, then every target set of ``datagen/skeletons`` (and
+    ``canonical`` first, then every target set of ``datagen/mocap/skeletons`` (and
     ``$POSESYNTH_SKELETON_DIR``) in name order.
     """
     from datagen import mocap

@@ -67,8 +67,9 @@ def test_build_zip_contents(tmp_path: Path) -> None:
                  "posesynth/panels.py", "posesynth/datagen/__init__.py", "posesynth/datagen/__main__.py",
                  "posesynth/datagen/blender/estimate_import.py", "posesynth/datagen/blender/addon_actions.py",
                  "posesynth/datagen/estimate_file.py",
-                 "posesynth/datagen/mocap/bvh.py", "posesynth/datagen/skeletons/canonical.json",
-                 "posesynth/datagen/skeletons/xr_egopose16.json", "posesynth/datagen/bodies/bone_maps/mannequin.json",
+                 "posesynth/datagen/mocap/bvh.py", "posesynth/datagen/mocap/skeletons/canonical.json",
+                 "posesynth/datagen/mocap/skeletons/xr_egopose16.json",
+                 "posesynth/datagen/bodies/bone_maps/mannequin.json",
                  "posesynth/datagen/presets/external_pinhole.toml"):
         assert must in names, must
     assert not [n for n in names if "__pycache__" in n or n.endswith((".pyc", "build.py")) or "/tests/" in n

@@ -42,7 +42,7 @@ from tests.fixtures_dataset import CLIPS, make_synthetic_dataset, tiny_sample
 
 N = 6
 CHECKER = REPO_ROOT.parent / "shared" / "tools" / "check_dataset.py"
-SKELETONS = REPO_ROOT / "datagen" / "skeletons"
+SKELETONS = REPO_ROOT / "datagen" / "mocap" / "skeletons"
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Tests for the skeleton mappings (datagen/skeletons/*.json, datagen.mocap.skeleton), bpy-free.
+"""Tests for the skeleton mappings (datagen/mocap/skeletons/*.json, datagen.mocap.skeleton), bpy-free.
 
 Includes ORACLE (b): CMU take 01_01 as ASF/AMC and as cgspeed BVH.
 """

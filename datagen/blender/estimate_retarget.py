@@ -9,7 +9,7 @@ mocap clip goes through):
 1. **World joints.** The estimate armature's joints (:func:`datagen.blender.estimate_import.armature_joints`:
    bone tails, through the estimate's camera object) in the Blender world, metres, Z up.
 2. **Canonical joints.** Estimate names map to canonical ones through the target set they come from
-   (``datagen/skeletons/*.json``: ``thorax`` = ``spine_upper``, ``Neck`` = ``neck``, ...). The missing
+   (``datagen/mocap/skeletons/*.json``: ``thorax`` = ``spine_upper``, ``Neck`` = ``neck``, ...). The missing
    canonical joints are filled by :func:`fill_canonical` from the body's own rest skeleton (lengths
    and fractions, metres):
 
@@ -82,7 +82,7 @@ def canonical_names_of(names: Sequence[str]) -> dict[str, str]:
     """Estimate joint name -> canonical joint name, for the joints that are one canonical joint.
 
     Canonical names map to themselves; other names through the first target set
-    (``datagen/skeletons``, e.g. ``humaneva15``, ``xr_egopose16``) that has them all. Joints defined as a
+    (``datagen/mocap/skeletons``, e.g. ``humaneva15``, ``xr_egopose16``) that has them all. Joints defined as a
     mean of canonical joints are left out. Raises EstimateRetargetError for names no set knows.
     """
     canon = set(mocap.canonical_joints())

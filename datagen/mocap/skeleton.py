@@ -1,6 +1,6 @@
 """Skeleton mappings: source namings -> canonical joints -> estimator joint sets (numpy only).
 
-Mappings are JSON data files (grammar in ``datagen/skeletons/README.md``):
+Mappings are JSON data files (grammar in ``datagen/mocap/skeletons/README.md``):
 
 * ``canonical.json`` (kind ``"canonical"``): the canonical joint list, with
   parents and which joints are virtual. Always the built-in file.
@@ -12,7 +12,7 @@ Mappings are JSON data files (grammar in ``datagen/skeletons/README.md``):
 Search path for mapping files, first hit wins: directories passed as
 ``dirs=``, then the directories in the environment variable
 ``POSESYNTH_SKELETON_DIR`` (``os.pathsep``-separated), then the built-in
-``datagen/skeletons``. A user adds a naming by dropping a JSON file into one
+``datagen/mocap/skeletons``. A user adds a naming by dropping a JSON file into one
 of them; no code changes.
 
 All positions are metres in the WORLD frame (Z up), as returned by
@@ -38,7 +38,7 @@ from datagen.mocap.rotations import Y_UP_TO_Z_UP
 SKELETON_DIR_ENV = "POSESYNTH_SKELETON_DIR"
 
 #: The built-in mapping directory.
-BUILTIN_DIR = Path(__file__).resolve().parent.parent / "skeletons"
+BUILTIN_DIR = Path(__file__).resolve().parent / "skeletons"
 
 DirsArg = str | Path | Sequence[str | Path] | None
 

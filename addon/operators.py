@@ -290,14 +290,14 @@ class EstimateImage(bpy.types.Operator):
             return _fail(self, "no image: choose an image file or render a preview first")
         prefs = preferences.get(context)
         try:
-            from datagen import estimate_file as ef
             from datagen.blender import addon_actions as actions
             from datagen.blender.estimate_import import import_estimate
+            from datagen.dataset.estimators import ESTIMATORS, run_estimator
 
-            name = ef.ESTIMATORS[self.estimator]
+            name = ESTIMATORS[self.estimator]
             out = _path(self.filepath) or str(actions.default_estimate_path(image, name))
             checkpoint = _path(self.checkpoint) or _path(getattr(prefs, f"checkpoint_{self.estimator.lower()}"))
-            ef.run_estimator(_path(self.python) or _path(prefs.estimator_python), name, image, out, prefs.device,
+            run_estimator(_path(self.python) or _path(prefs.estimator_python), name, image, out, prefs.device,
                              actions.known_camera_of(image), checkpoint or None,
                              search_path=actions.pipeline_checkout())
             settings.estimate_path = out

@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from datagen.config import load_config
+from datagen.dataset.config import load_config
 
 
 def main() -> int:

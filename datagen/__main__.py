@@ -49,10 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
     args = build_parser().parse_args(argv)
-    from datagen.config import ConfigError
-    from datagen.dataset_io import DatasetError
-    from datagen.generate import GenerateError, generate
-    from datagen.sampling import PlanError
+    from datagen.dataset.config import ConfigError
+    from datagen.dataset.generate import GenerateError, generate
+    from datagen.dataset.layout import DatasetError
+    from datagen.dataset.sampling import PlanError
 
     try:
         summary = generate(args.config, args.out, args.num, args.seed, args.shard, args.backend, args.workers,

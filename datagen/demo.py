@@ -127,15 +127,15 @@ def run(clip: Path, out: Path, frames: int = 4, seed: int = 0) -> dict:
 
 def render_datasets(out: Path, num: int, seed: int, size: int = 160) -> dict[str, Path]:
     """Render ``num`` samples of two presets at ``size`` px; check them; draw their labels."""
-    from datagen.config import load_config
-    from datagen.contact_sheet import contact_sheet
-    from datagen.dataset_io import verify_dataset
-    from datagen.generate import generate
+    from datagen.dataset.config import PRESET_DIR, load_config
+    from datagen.dataset.contact_sheet import contact_sheet
+    from datagen.dataset.generate import generate
+    from datagen.dataset.reader import verify_dataset
 
     sheets = {}
     for preset in ("external_pinhole", "egocentric_fisheye"):
         cfg = load_config(preset)
-        text = (Path(__file__).parent / "presets" / f"{preset}.toml").read_text()
+        text = (PRESET_DIR / f"{preset}.toml").read_text()
         small = out / f"{preset}.toml"
         small.parent.mkdir(parents=True, exist_ok=True)
         small.write_text(text.replace(f"width = {cfg['render']['width']}", f"width = {size}")
@@ -248,8 +248,10 @@ def run_estimates(out: Path, python: str, checkpoints: dict[str, Path | None], p
     estimates go to ``out/estimates``. A missing checkpoint or estimator is a warning and skips that step.
     """
     from datagen.core.paths import REPO_ROOT
-    from datagen.dataset_io import existing_ids, label_path, read_label
-    from datagen.estimate_file import EstimateFileError, EstimatorError, check_estimator, run_estimator
+    from datagen.dataset.estimate_file import EstimateFileError
+    from datagen.dataset.estimators import EstimatorError, check_estimator, run_estimator
+    from datagen.dataset.layout import label_path
+    from datagen.dataset.reader import existing_ids, read_label
 
     records: list[EstimateRecord] = []
     cache: dict = {}
@@ -350,10 +352,10 @@ def estimate_caption(rec: EstimateRecord) -> list[str]:
 
 def estimate_tile(rec: EstimateRecord, tile: int = TILE) -> np.ndarray:
     """One tile (BGR): the image, the label's 2D skeleton (thin, light) and the estimate's (thick, red), caption."""
-    from datagen.contact_sheet import caption_height
     from datagen.core.cameras import from_dict
-    from datagen.dataset_io import read_image
-    from datagen.estimate_file import skeleton_parents
+    from datagen.dataset.contact_sheet import caption_height
+    from datagen.dataset.estimate_file import skeleton_parents
+    from datagen.dataset.reader import read_image
 
     canvas, s, x0, y0 = _fit(read_image(rec.image), tile)
     names = list(rec.estimate["joint_names"])

@@ -28,17 +28,8 @@ import torch
 from torch.utils.data import Dataset, Subset
 
 from datagen.core.cameras import CameraModelError, from_dict
-from datagen.dataset_io import (
-    DatasetError,
-    existing_ids,
-    label_path,
-    read_depth,
-    read_image,
-    read_label,
-    read_manifest,
-    read_mask,
-    relative_to_root,
-)
+from datagen.dataset.layout import DatasetError, label_path, relative_to_root
+from datagen.dataset.reader import existing_ids, read_depth, read_image, read_label, read_manifest, read_mask
 from datagen.mocap import SkeletonError, TargetSet, canonical_joints, canonical_parents, load_target
 
 #: Joint sets PoseDataset knows by name (any target skeleton file name or path also works).

@@ -29,10 +29,11 @@ from datagen.bodies.body_model import PART_IDS, PART_NAMES
 from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
 from datagen.core.cameras import CameraModel, Pinhole
 from datagen.core.paths import data_path
-from datagen.dataset_io import make_manifest, sample_files, write_manifest, write_sample
-from datagen.labels import make_label
-from datagen.rigs import body_facing, egocentric_camera, external_camera
-from datagen.sampling import sample_id, sample_seed
+from datagen.dataset.labels import make_label
+from datagen.dataset.layout import sample_files
+from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
+from datagen.dataset.sampling import sample_id, sample_seed
+from datagen.dataset.writer import make_manifest, write_manifest, write_sample
 
 #: Clips the poses come from (relative to the data directory).
 CLIPS = ("mocap/cmu_bvh_mb/02_01.bvh", "mocap/cmu_bvh_mb/07_01.bvh")

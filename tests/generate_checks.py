@@ -7,8 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from datagen.config import PRESET_DIR
 from datagen.core.paths import REPO_ROOT
+from datagen.dataset.config import PRESET_DIR
 
 CHECKER = REPO_ROOT.parent / "shared" / "tools" / "check_dataset.py"
 PRESETS = ("external_pinhole", "external_fisheye", "egocentric_fisheye")

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from datagen import estimate_file as ef
 from datagen.core.paths import REPO_ROOT, data_dir
+from datagen.dataset import estimate_file as ef
 
 ADDON_DIR = REPO_ROOT / "addon"
 SCRIPTS = Path(__file__).parent / "blender_scripts"
@@ -66,11 +66,11 @@ def test_build_zip_contents(tmp_path: Path) -> None:
     for must in ("posesynth/__init__.py", "posesynth/blender_manifest.toml", "posesynth/operators.py",
                  "posesynth/panels.py", "posesynth/datagen/__init__.py", "posesynth/datagen/__main__.py",
                  "posesynth/datagen/blender/estimate_import.py", "posesynth/datagen/blender/addon_actions.py",
-                 "posesynth/datagen/estimate_file.py",
+                 "posesynth/datagen/dataset/estimate_file.py",
                  "posesynth/datagen/mocap/bvh.py", "posesynth/datagen/mocap/skeletons/canonical.json",
                  "posesynth/datagen/mocap/skeletons/xr_egopose16.json",
                  "posesynth/datagen/bodies/bone_maps/mannequin.json",
-                 "posesynth/datagen/presets/external_pinhole.toml"):
+                 "posesynth/datagen/dataset/presets/external_pinhole.toml"):
         assert must in names, must
     assert not [n for n in names if "__pycache__" in n or n.endswith((".pyc", "build.py")) or "/tests/" in n
                 or n.endswith((".bvh", ".amc", ".obj", ".glb", ".blend"))]
@@ -346,7 +346,7 @@ def test_dataset_config_toml_round_trip(tmp_path: Path) -> None:
     """The config the add-on writes for the dataset Blender reads back as the same resolved config."""
     pytest.importorskip("bpy")
     from datagen.blender.addon_actions import config_toml, dataset_config
-    from datagen.config import load_config
+    from datagen.dataset.config import load_config
 
     cfg = dataset_config("egocentric_fisheye", 64, 48, 2, [str(CLIP)], ["mannequin"])
     path = tmp_path / "c.toml"

@@ -349,9 +349,10 @@ def test_manifest_matches_the_data_dir() -> None:
 
 
 def test_demo_files_are_in_the_manifest() -> None:
-    from datagen import config, demo
+    from datagen import demo
     from datagen.bodies import makehuman as bodies_assets
     from datagen.bodies.gltf import QUATERNIUS_FILE
+    from datagen.dataset import config
 
     listed = {e.path for e in load_manifest().entries}
     named = [demo.DEFAULT_CLIP.as_posix(), demo.DEFAULT_PHOTO.as_posix(), QUATERNIUS_FILE,

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen.config import ConfigError, load_config
 from datagen.core import cameras
 from datagen.core.geometry import transform_points
-from datagen.labels import OCCLUDED, OUTSIDE, VISIBLE, make_label, visibility
-from datagen.rigs import VIEWS16, body_facing, egocentric_camera, external_camera
-from datagen.sampling import PlanError, plan_sample, resolve_clips, sample_seed
+from datagen.dataset.config import ConfigError, load_config
+from datagen.dataset.labels import OCCLUDED, OUTSIDE, VISIBLE, make_label, visibility
+from datagen.dataset.rigs import VIEWS16, body_facing, egocentric_camera, external_camera
+from datagen.dataset.sampling import PlanError, plan_sample, resolve_clips, sample_seed
 
 
 @pytest.mark.parametrize("preset", ["external_pinhole", "external_fisheye", "egocentric_fisheye"])

@@ -16,23 +16,28 @@ import OpenEXR
 import pytest
 import torch
 
-from datagen import coco, contact_sheet, dataset_io
+from datagen.cli import coco as coco_cli
+from datagen.cli import contact_sheet as contact_sheet_cli
 from datagen.core import cameras
 from datagen.core.paths import REPO_ROOT
-from datagen.dataset_io import (
-    DatasetError,
-    check_disk_space,
+from datagen.dataset import coco, contact_sheet, writer
+from datagen.dataset.layout import MANIFEST_FIELDS, DatasetError, remove_temp_files, sample_files, temp_files
+from datagen.dataset.reader import (
     existing_ids,
     iter_labels,
-    make_manifest,
     read_depth,
     read_image,
     read_label,
     read_manifest,
     read_mask,
-    sample_files,
-    temp_files,
     verify_dataset,
+)
+from datagen.dataset.writer import (
+    atomic_write,
+    check_disk_space,
+    current_code_version,
+    estimate_sample_bytes,
+    make_manifest,
     write_manifest,
     write_sample,
 )
@@ -85,7 +90,7 @@ def test_layout_manifest_and_own_verification(dataset: Path) -> None:
         names = sorted(p.name for p in (dataset / sub).iterdir() if not p.name.endswith("_ray.exr"))
         assert names == [i + ext for i in ids]
     m = read_manifest(dataset)
-    assert set(dataset_io.MANIFEST_FIELDS) <= set(m)
+    assert set(MANIFEST_FIELDS) <= set(m)
     assert m["format"] == "posesynth-dataset" and m["num_samples"] == N and m["joint_names"] == canonical_joints()
     assert m["camera_models"] == ["kannala_brandt", "pinhole"]
     labels = _labels(dataset)
@@ -174,7 +179,7 @@ def test_failed_depth_write_leaves_no_label_and_no_files(tmp_path: Path, monkeyp
     rgb, depth, mask, label = tiny_sample("00000001")
     write_sample(tmp_path, "00000001", rgb, depth, mask, label)  # a finished neighbour stays intact
     rgb, depth, mask, label = tiny_sample("00000002")
-    monkeypatch.setattr(dataset_io, "_write_exr", _half_written_exr)
+    monkeypatch.setattr(writer, "_write_exr", _half_written_exr)
     with pytest.raises(OSError, match="No space left"):
         write_sample(tmp_path, "00000002", rgb, depth, mask, label)
     assert _sample_files_on_disk(tmp_path, "00000002") == []  # no label, no image (written before), no temp
@@ -194,7 +199,7 @@ def test_failed_mask_write_over_a_finished_sample_undoes_it(tmp_path: Path, monk
             raise cv2.error("simulated encoder failure")
         return real(name, img, params if params is not None else [])
 
-    monkeypatch.setattr(dataset_io.cv2, "imwrite", failing_imwrite)
+    monkeypatch.setattr(writer.cv2, "imwrite", failing_imwrite)
     with pytest.raises(cv2.error, match="simulated"):
         write_sample(tmp_path, "00000003", rgb, depth, mask, label)  # re-render over a finished sample
     assert _sample_files_on_disk(tmp_path, "00000003") == []
@@ -204,14 +209,14 @@ def test_failed_mask_write_over_a_finished_sample_undoes_it(tmp_path: Path, monk
 
 def test_label_is_written_last(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     order: list[str] = []
-    real = dataset_io.atomic_write
+    real = atomic_write
 
     def recording(path: Path, write: Any) -> Path:
         order.append(Path(path).parent.name)
         return real(path, write)
 
-    monkeypatch.setattr(dataset_io, "atomic_write", recording)
-    monkeypatch.setattr(dataset_io, "atomic_write_json", lambda path, obj: recording(
+    monkeypatch.setattr(writer, "atomic_write", recording)
+    monkeypatch.setattr(writer, "atomic_write_json", lambda path, obj: recording(
         path, lambda tmp: tmp.write_text(json.dumps(obj))))
     rgb, depth, mask, label = tiny_sample("00000001")
     write_sample(tmp_path, "00000001", rgb, depth, mask, label)
@@ -221,16 +226,16 @@ def test_label_is_written_last(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
 _KILL_SCRIPT = """
 import os, signal, sys
 sys.path.insert(0, sys.argv[2])
-from datagen import dataset_io
+from datagen.dataset import writer
 from tests.fixtures_dataset import tiny_sample
 
 def die(path, channels, attributes=None):
     path.write_bytes(b"half an EXR")
     os.kill(os.getpid(), signal.SIGKILL)
 
-dataset_io._write_exr = die
+writer._write_exr = die
 rgb, depth, mask, label = tiny_sample("00000009")
-dataset_io.write_sample(sys.argv[1], "00000009", rgb, depth, mask, label)
+writer.write_sample(sys.argv[1], "00000009", rgb, depth, mask, label)
 """
 
 
@@ -242,7 +247,7 @@ def test_sigkill_mid_sample_then_resume(tmp_path: Path) -> None:
     assert not (tmp_path / "labels").exists() and existing_ids(tmp_path) == []  # ... but the sample is not done
     assert [p.parent.name for p in temp_files(tmp_path)] == ["depth"]
     assert any("stray temporary file" in p for p in verify_dataset(tmp_path, check_files=False))
-    dataset_io.remove_temp_files(tmp_path)
+    remove_temp_files(tmp_path)
     rgb, depth, mask, label = tiny_sample("00000009")
     write_sample(tmp_path, "00000009", rgb, depth, mask, label)  # resume redoes the sample
     assert existing_ids(tmp_path) == ["00000009"] and temp_files(tmp_path) == []
@@ -259,7 +264,7 @@ def test_killed_run_leftovers_are_reported_and_cleared(copy: Path) -> None:
     assert any("stray temporary file" in p and str(stray) in p for p in problems)
     assert any("00000004.png: sample file without a label" in p for p in problems)
     assert any("5 labels, the manifest's num_samples is 6" in p for p in problems)
-    removed = dataset_io.remove_temp_files(copy)
+    removed = remove_temp_files(copy)
     assert len(removed) == 2 and temp_files(copy) == []
 
 
@@ -311,7 +316,7 @@ def test_manifest_errors(copy: Path, tmp_path: Path) -> None:
     full = make_manifest(config={}, seed=1, num_samples=0, joint_names=["a"], camera_models=["pinhole", "pinhole"],
                          part_names=[], blender_version="4.2.0", code_version="x")
     assert full["camera_models"] == ["pinhole"] and full["created"].endswith("+00:00")
-    assert dataset_io.current_code_version().startswith("0.")
+    assert current_code_version().startswith("0.")
 
 
 def test_check_disk_space(tmp_path: Path) -> None:
@@ -319,7 +324,7 @@ def test_check_disk_space(tmp_path: Path) -> None:
     with pytest.raises(OSError, match=f"not enough disk space for the dataset in {tmp_path}") as info:
         check_disk_space(tmp_path, 10**18)
     assert info.value.errno == errno.ENOSPC
-    assert dataset_io.estimate_sample_bytes(256, 256, ray_distance=True) > 256 * 256 * 12
+    assert estimate_sample_bytes(256, 256, ray_distance=True) > 256 * 256 * 12
 
 
 # --------------------------------------------------------------------------- COCO export
@@ -365,10 +370,10 @@ def test_coco_mapping_and_cli(dataset: Path, tmp_path: Path) -> None:
     assert len(mapped) == 12 and set(mapped.values()) <= set(canonical_joints())
     assert set(coco.COCO17_FROM_CANONICAL) == set(coco.COCO17_NAMES)
     out = tmp_path / "c.json"
-    assert coco.main([str(dataset), "--out", str(out), "--joints", "canonical", "--no-segmentation"]) == 0
+    assert coco_cli.main([str(dataset), "--out", str(out), "--joints", "canonical", "--no-segmentation"]) == 0
     data = json.loads(out.read_text())
     assert "segmentation" not in data["annotations"][0]
-    assert coco.main([str(tmp_path / "missing"), "--out", str(out)]) == 1
+    assert coco_cli.main([str(tmp_path / "missing"), "--out", str(out)]) == 1
     with pytest.raises(ValueError, match="joint_set='coco18'"):
         coco.joint_set_spec("coco18")
 
@@ -396,7 +401,7 @@ def test_contact_sheet_size_and_content(dataset: Path, tmp_path: Path) -> None:
     colours = {tuple(int(c) for c in px) for px in sheet.reshape(-1, 3)}
     assert contact_sheet._VISIBLE_BGR in colours and contact_sheet._OCCLUDED_BGR in colours
     assert contact_sheet._OUTLINE_BGR in colours
-    assert contact_sheet.main([str(dataset), "--out", str(tmp_path / "s2.png"), "--n", "3", "--tile", "200"]) == 0
+    assert contact_sheet_cli.main([str(dataset), "--out", str(tmp_path / "s2.png"), "--n", "3", "--tile", "200"]) == 0
     assert cv2.imread(str(tmp_path / "s2.png")).shape == (200 + contact_sheet.caption_height(200), 3 * 200, 3)
     lines = contact_sheet.caption(read_label(dataset / "labels" / "00000001.json"))
     assert lines[0] == "00000001 kannala_brandt external" and lines[1].startswith("k1=")

@@ -48,9 +48,9 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
     """Render, estimate (B with a throwaway checkpoint; A when its CLI and model exist, else a loud skip),
     the .blend with every estimate, the estimates sheet and the summary."""
     bpy = pytest.importorskip("bpy")
-    from datagen.contact_sheet import caption_height
     from datagen.core.geometry import invert_rigid
-    from datagen.estimate_file import read_estimate
+    from datagen.dataset.contact_sheet import caption_height
+    from datagen.dataset.estimate_file import read_estimate
     from datagen.mocap import load_target
     from pipeline.models import default_checkpoint
 

@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from datagen import estimate_file as ef
 from datagen import mocap
 from datagen.core.geometry import blender_camera_matrix_world, invert_rigid, transform_points
+from datagen.dataset import estimate_file as ef
+from datagen.dataset.estimators import EstimatorError, estimator_command, run_estimator
 
 #: Acceptance of the round trip: joints (metres) and camera matrix entries.
 JOINT_TOL_M, CAMERA_TOL = 1e-3, 1e-6
@@ -159,7 +160,7 @@ def test_image_path_resolution(tmp_path: Path, good: dict[str, Any]) -> None:
 
 
 def test_estimator_command_is_an_argument_list() -> None:
-    cmd = ef.estimator_command("/py", "fisheye", "/a b.png", "/o.json", "CUDA", "/c.json", "/w.pt")
+    cmd = estimator_command("/py", "fisheye", "/a b.png", "/o.json", "CUDA", "/c.json", "/w.pt")
     assert cmd == ["/py", "-m", "pipeline", "estimate", "--estimator", "fisheye", "--image", "/a b.png", "--out",
                    "/o.json", "--device", "cuda", "--checkpoint", "/w.pt", "--camera", "/c.json"]
 
@@ -180,18 +181,18 @@ def test_missing_estimator_is_a_clear_error(tmp_path: Path) -> None:
 
     img = tmp_path / "i.png"
     img.write_bytes(b"x")
-    with pytest.raises(ef.EstimatorError, match="no estimator Python set"):
-        ef.run_estimator("", "selfocc", img, tmp_path / "o.json")
-    with pytest.raises(ef.EstimatorError, match="does not exist"):
-        ef.run_estimator(str(tmp_path / "nopython"), "selfocc", img, tmp_path / "o.json")
-    with pytest.raises(ef.EstimatorError, match=r"no estimator is installed: .*No module named pipeline"):
-        ef.run_estimator(sys.executable, "selfocc", img, tmp_path / "o.json")  # no checkout on its path
+    with pytest.raises(EstimatorError, match="no estimator Python set"):
+        run_estimator("", "selfocc", img, tmp_path / "o.json")
+    with pytest.raises(EstimatorError, match="does not exist"):
+        run_estimator(str(tmp_path / "nopython"), "selfocc", img, tmp_path / "o.json")
+    with pytest.raises(EstimatorError, match=r"no estimator is installed: .*No module named pipeline"):
+        run_estimator(sys.executable, "selfocc", img, tmp_path / "o.json")  # no checkout on its path
     bare = str(bare_python(tmp_path / "venv"))
     for name in ("selfocc", "fisheye"):  # the checkout's pipeline, but an environment without its packages
-        with pytest.raises(ef.EstimatorError, match="no estimator is installed"):
-            ef.run_estimator(bare, name, img, tmp_path / "o.json", search_path=REPO_ROOT)
-    with pytest.raises(ef.EstimatorError, match="not found"):
-        ef.run_estimator(sys.executable, "selfocc", tmp_path / "none.png", tmp_path / "o.json")
+        with pytest.raises(EstimatorError, match="no estimator is installed"):
+            run_estimator(bare, name, img, tmp_path / "o.json", search_path=REPO_ROOT)
+    with pytest.raises(EstimatorError, match="not found"):
+        run_estimator(sys.executable, "selfocc", tmp_path / "none.png", tmp_path / "o.json")
     assert not (tmp_path / "o.json").exists()
 
 
@@ -224,7 +225,7 @@ def test_run_estimator_with_a_stand_in(tmp_path: Path, good: dict[str, Any], dat
     img = dataset / "images" / "00000000.png"
     python = fake_estimator(tmp_path, good)
     camera = dict(good["camera"])
-    est = ef.run_estimator(str(python), "fisheye", img, tmp_path / "out" / "e.json", "CUDA", camera, "/w.pt")
+    est = run_estimator(str(python), "fisheye", img, tmp_path / "out" / "e.json", "CUDA", camera, "/w.pt")
     assert est["estimator"] == "fisheye" and est["joints_3d_cam"] == good["joints_3d_cam"]
     args = json.loads((tmp_path / "args.json").read_text())
     assert args[args.index("--device") + 1] == "cuda" and args[args.index("--checkpoint") + 1] == "/w.pt"

@@ -16,7 +16,7 @@ import torch
 from datagen import mocap
 from datagen.core.cameras import KannalaBrandt, equidistant_focal, from_dict
 from datagen.core.paths import data_dir
-from datagen.estimate_file import validate_estimate
+from datagen.dataset.estimate_file import validate_estimate
 from pipeline.fisheye.cli import main as cli_main
 from pipeline.fisheye.estimate import estimate_image, letterbox
 from pipeline.fisheye.losses import (

@@ -15,11 +15,12 @@ import cv2
 import numpy as np
 import pytest
 
-from datagen import dataset_io
 from datagen.__main__ import main
 from datagen.core.blender_process import blender_env
 from datagen.core.paths import REPO_ROOT
-from datagen.generate import worker_command
+from datagen.dataset import reader as dataset_io
+from datagen.dataset.generate import worker_command
+from datagen.dataset.writer import make_manifest, write_manifest
 from tests.generate_checks import PRESETS, labels, run_checker, small_config
 
 # ----------------------------------------------------------------------------------------------- bpy wheels
@@ -42,7 +43,7 @@ def test_presets_render_in_process_and_pass_the_checker(tmp_path: Path, preset: 
         assert (np.array(lab["visibility"]) > 0).sum() >= 5  # the body is in view
     from pycocotools.coco import COCO
 
-    from datagen.coco import export_coco
+    from datagen.dataset.coco import export_coco
 
     export_coco(out, tmp_path / "coco.json")
     coco = COCO(str(tmp_path / "coco.json"))
@@ -136,7 +137,7 @@ def test_ray_backend_survives_a_killed_worker(tmp_path: Path, monkeypatch: pytes
     and the dataset still ends with every sample exactly once."""
     ray = pytest.importorskip("ray")
     monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    from datagen.generate import generate
+    from datagen.dataset.generate import generate
 
     config, out, num = small_config(tmp_path, "external_pinhole"), tmp_path / "out", 6
     killed: list[int] = []
@@ -184,7 +185,7 @@ def test_bad_input_exits_with_clear_messages(tmp_path: Path, capsys: pytest.Capt
     assert "non-monotonic" in capsys.readouterr().err
     # a dataset directory made with another config is not mixed into
     out = tmp_path / "ds"
-    dataset_io.write_manifest(out, dataset_io.make_manifest(
+    write_manifest(out, make_manifest(
         config={"other": 1}, seed=0, num_samples=1, joint_names=["a"], camera_models=["pinhole"],
         part_names=["background"], blender_version=None))
     assert main(["--config", "external_pinhole", "--out", str(out), "--num", "1"]) == 1

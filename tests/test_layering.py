@@ -296,7 +296,7 @@ def test_graph_builder_finds_known_edges() -> None:
     g = graph()
     edges = g.edges()
     assert len(g.modules) > 50 and sum(map(len, edges.values())) > 100
-    assert "datagen.config" in edges["datagen.generate"]  # from .config import ...
+    assert "datagen.dataset.config" in edges["datagen.dataset.generate"]  # from datagen.dataset.config import ...
     assert "datagen.mocap.bvh" in edges["datagen.mocap"]  # from .bvh import ... in a package __init__
     assert "datagen.core.files" in edges["pipeline.selfocc.part_detector"]  # absolute from-import
     assert "pipeline.selfocc.pictorial" in edges["pipeline.selfocc.frontend"]  # lazy, inside a function

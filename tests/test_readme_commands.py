@@ -58,7 +58,7 @@ EXCLUDED = {
 
 
 def _labels(r: Run, dataset: str, n: int) -> None:
-    from datagen.dataset_io import existing_ids, read_manifest, verify_dataset
+    from datagen.dataset.reader import existing_ids, read_manifest, verify_dataset
 
     root = r.path(dataset)
     read_manifest(root)
@@ -83,7 +83,7 @@ def _coco(r: Run) -> None:
 
 
 def _estimate(r: Run, path: str, estimator: str, **fields: object) -> None:
-    from datagen.estimate_file import read_estimate
+    from datagen.dataset.estimate_file import read_estimate
 
     est = read_estimate(r.path(path))
     assert est["estimator"].startswith(estimator), est["estimator"]

@@ -377,7 +377,7 @@ def test_whole_3d_stage_on_held_out_poses(stage, heldout) -> None:
     doc = est.to_estimate("images/x.png")
     assert doc["joint_names"] == heldout.joint_names and np.allclose(doc["joints_3d_cam"], est.joints_3d_cam)
     try:
-        from datagen.estimate_file import validate_estimate
+        from datagen.dataset.estimate_file import validate_estimate
     except ImportError:  # pragma: no cover - the estimate-file module is optional here
         return
     validate_estimate(doc)

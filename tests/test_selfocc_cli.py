@@ -28,8 +28,8 @@ import cv2
 import numpy as np
 import pytest
 
-from datagen.estimate_file import read_estimate
-from datagen.rigs import external_camera
+from datagen.dataset.estimate_file import read_estimate
+from datagen.dataset.rigs import external_camera
 from pipeline.__main__ import main as pipeline_main
 from pipeline.selfocc import data
 from pipeline.selfocc.cli import DEFAULT_HFOV_DEG, default_camera
@@ -370,7 +370,7 @@ def test_view_azimuth_matches_the_camera_rig() -> None:
     facing = np.array([0.3, -1.0, 0.0])
     pose_facing = pose.copy()
     # turn the pose so that its hips face `facing`
-    from datagen.rigs import body_facing
+    from datagen.dataset.rigs import body_facing
 
     f0 = body_facing(pose[names.index("l_hip")], pose[names.index("r_hip")])
     turn = math.atan2(facing[1], facing[0]) - math.atan2(f0[1], f0[0])

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from datagen.dataset_io import DatasetError
+from datagen.dataset.layout import DatasetError
 from datagen.mocap import load_target
 from pipeline.data import PoseDataset
 from pipeline.fisheye.losses import heatmap_targets

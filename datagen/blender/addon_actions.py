@@ -106,7 +106,7 @@ def camera_pose_for_body(arm_obj: bpy.types.Object | None, egocentric: bool, dis
     head joint, pitched ``pitch_deg`` down (``datagen.rigs.egocentric_camera``); needs a body.
     """
     from datagen.core.geometry import look_at_world_to_camera
-    from datagen.rigs import body_facing, egocentric_camera, external_camera
+    from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
 
     if arm_obj is None:
         if egocentric:
@@ -356,7 +356,7 @@ class DatasetJob:
 def dataset_config(preset: str, width: int | None = None, height: int | None = None, samples: int | None = None,
                    clips: Sequence[str] | None = None, bodies: Sequence[str] | None = None) -> dict[str, Any]:
     """The resolved config of ``preset`` (name or TOML file) with the panel's overrides (validated)."""
-    from datagen.config import load_config, validate
+    from datagen.dataset.config import load_config, validate
 
     cfg = load_config(preset)
     if width:
@@ -383,7 +383,7 @@ def start_dataset_job(cfg: Mapping[str, Any], out: str | Path, num: int, seed: i
     """
     from datagen.core.blender_process import blender_command, blender_env, find_blender
     from datagen.core.paths import DATA_DIR_ENV, REPO_ROOT
-    from datagen.generate import ENTRY
+    from datagen.dataset.generate import ENTRY
 
     out = Path(out).expanduser().resolve()
     out.mkdir(parents=True, exist_ok=True)

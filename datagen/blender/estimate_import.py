@@ -46,10 +46,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from datagen import estimate_file
 from datagen.blender import compat
 from datagen.core.cameras import CameraModel, Pinhole, from_dict
 from datagen.core.geometry import CV_TO_BLENDER_CAMERA, blender_camera_matrix_world
+from datagen.dataset import estimate_file
 
 #: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
 #: optical axis = world +Y, image right = world +X, image down = world -Z.

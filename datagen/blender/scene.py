@@ -17,11 +17,12 @@ from typing import Any
 import bpy
 import numpy as np
 
-from datagen import mocap, parts
+from datagen import mocap
 from datagen.blender import compat
 from datagen.blender.retarget import read_rig
+from datagen.dataset import parts
+from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
 from datagen.retarget import BoneMap, Retargeted, retarget
-from datagen.rigs import body_facing, egocentric_camera, external_camera
 
 PERSON_PASS_INDEX = 1
 #: Seconds of motion on each side of a sample's frame that are retargeted with it.

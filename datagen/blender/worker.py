@@ -14,13 +14,16 @@ from typing import Any
 
 import numpy as np
 
-from datagen import dataset_io, parts
 from datagen.blender.render import render_camera, setup_cycles
 from datagen.blender.scene import build_sample_scene, camera_pose
 from datagen.core import cameras
 from datagen.core.paths import data_dir
-from datagen.labels import make_label
-from datagen.sampling import plan_sample, resolve_clips
+from datagen.dataset import parts
+from datagen.dataset import reader as dataset_io
+from datagen.dataset.labels import make_label
+from datagen.dataset.layout import sample_files
+from datagen.dataset.sampling import plan_sample, resolve_clips
+from datagen.dataset.writer import write_sample
 
 
 def _relative_to_data(path: str) -> str:
@@ -48,7 +51,7 @@ def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path) -> d
     person = out["mask"]
     part_ids = out["part_index"].astype(np.uint8)
     mask = np.where(person, part_ids, 0).astype(np.uint8)
-    files = dataset_io.sample_files(plan["id"])
+    files = sample_files(plan["id"])
     label = make_label(
         sample_id=plan["id"], seed=plan["seed"], files=files, camera=model, world_to_camera=world_to_camera,
         rig=plan["rig"], joint_names=sample.joint_names, joints_world=sample.joints_world,
@@ -63,7 +66,7 @@ def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path) -> d
     ray = None
     if r["depth_ray_distance"]:
         ray = np.where(np.isfinite(out["ray_distance"]), out["ray_distance"], 0.0).astype(np.float32)
-    dataset_io.write_sample(out_dir, plan["id"], out["rgb"], depth, mask, label, ray_distance=ray)
+    write_sample(out_dir, plan["id"], out["rgb"], depth, mask, label, ray_distance=ray)
     t_end = time.perf_counter()
     return {"build_s": t_build - t0, "render_call_s": t_render - t_build,
             "cycles_s": float(out["timings"]["render_s"]) + float(out["timings"].get("label_render_s", 0.0)),

@@ -192,8 +192,9 @@ def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_estimate(args: argparse.Namespace) -> int:
     """``estimate``: one image -> estimate file (DESIGN.md)."""
-    from datagen.dataset_io import DatasetError, read_image
-    from datagen.estimate_file import write_estimate
+    from datagen.dataset.estimate_file import write_estimate
+    from datagen.dataset.layout import DatasetError
+    from datagen.dataset.reader import read_image
 
     from .estimate import confidence_threshold, estimate_image
 

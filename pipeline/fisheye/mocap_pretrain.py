@@ -48,12 +48,12 @@ import torch
 from torch.utils.data import Dataset
 
 from datagen import mocap
-from datagen.config import DEFAULTS
 from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import KannalaBrandt
 from datagen.core.paths import data_dir
-from datagen.rigs import body_facing, egocentric_camera
-from datagen.sampling import sample_seed
+from datagen.dataset.config import DEFAULTS
+from datagen.dataset.rigs import body_facing, egocentric_camera
+from datagen.dataset.sampling import sample_seed
 
 #: Motion files used by default (data-dir relative globs). FBX is not readable without Blender.
 DEFAULT_CLIP_GLOBS = ("mocap/cmu_bvh_mb/*.bvh", "mocap/cmu_asfamc/*.amc", "mocap/cmu_bvh_daz/*.bvh")

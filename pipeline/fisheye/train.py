@@ -37,8 +37,8 @@ from torch import nn
 from tqdm import tqdm
 
 from datagen.core.files import atomic_write, atomic_write_json
+from datagen.dataset.sampling import sample_seed
 from datagen.mocap import load_target
-from datagen.sampling import sample_seed
 from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
 
 from .losses import LossWeights, project_with_calib, total_loss

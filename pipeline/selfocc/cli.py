@@ -451,8 +451,9 @@ def estimate_dict(model: SelfOcc3D, rgb_shape: tuple[int, int], pixels: np.ndarr
 
 def run_estimate(args: argparse.Namespace) -> int:
     """``estimate``: one image -> 2D joints (front end or ``--joints-2d``) -> 3D stage -> estimate file."""
-    from datagen.dataset_io import DatasetError, read_image
-    from datagen.estimate_file import EstimateFileError, write_estimate
+    from datagen.dataset.estimate_file import EstimateFileError, write_estimate
+    from datagen.dataset.layout import DatasetError
+    from datagen.dataset.reader import read_image
 
     ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")
     try:

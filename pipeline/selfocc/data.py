@@ -55,7 +55,7 @@ import numpy as np
 from datagen import mocap
 from datagen.core.cameras import CameraModel, from_dict
 from datagen.core.paths import data_dir
-from datagen.rigs import body_facing, external_camera
+from datagen.dataset.rigs import body_facing, external_camera
 
 #: Target joint set of estimator A.
 JOINT_SET = "humaneva15"

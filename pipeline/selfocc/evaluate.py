@@ -224,7 +224,7 @@ def view_azimuth_deg(joints_world: np.ndarray, world_to_camera: np.ndarray, join
     hips) to the horizontal direction from the pelvis to the camera centre, anticlockwise seen
     from above (the convention of :func:`datagen.rigs.external_camera`).
     """
-    from datagen.rigs import body_facing
+    from datagen.dataset.rigs import body_facing
 
     names = list(joint_names)
     J = np.asarray(joints_world, dtype=np.float64)

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.dataset_io import read_image
+from datagen.dataset.reader import read_image
 
 from .frontend_types import FRONT_ENDS, NUM_JOINTS, Detection2D
 from .part_detector import (

@@ -36,9 +36,7 @@ Conventions of the export (all pixel values refer to the dataset's images, whose
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -46,7 +44,8 @@ from typing import Any
 import numpy as np
 
 from datagen.core.files import atomic_write_json
-from datagen.dataset_io import DatasetError, iter_labels, read_manifest, read_mask, relative_to_root
+from datagen.dataset.layout import DatasetError, relative_to_root
+from datagen.dataset.reader import iter_labels, read_manifest, read_mask
 from datagen.mocap import canonical_joints, canonical_parents
 
 #: COCO's 17 person keypoints, in COCO order.
@@ -174,24 +173,3 @@ def export_coco(out_dir: str | Path, dest_json: str | Path, joint_set: str = "co
     """Write the COCO person-keypoints JSON of dataset ``out_dir`` to ``dest_json`` (atomically)."""
     coco = build_coco(out_dir, joint_set, segmentation)
     return atomic_write_json(dest_json, coco, indent=None)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m datagen.coco OUT --out coco.json [--joints coco17|canonical]``."""
-    parser = argparse.ArgumentParser(prog="python -m datagen.coco", description=__doc__.split("\n")[0])
-    parser.add_argument("dataset", type=Path, help="the dataset folder (holds manifest.json)")
-    parser.add_argument("--out", type=Path, required=True, help="COCO JSON file to write")
-    parser.add_argument("--joints", choices=JOINT_SETS, default="coco17", help="keypoint set (default coco17)")
-    parser.add_argument("--no-segmentation", action="store_true", help="omit the RLE person masks")
-    args = parser.parse_args(argv)
-    try:
-        path = export_coco(args.dataset, args.out, args.joints, segmentation=not args.no_segmentation)
-    except (DatasetError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    print(f"wrote {path} (images relative to {args.dataset})")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -27,11 +27,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from datagen import dataset_io
-from datagen.config import load_config
 from datagen.core.blender_process import blender_command, blender_env
 from datagen.core.paths import REPO_ROOT
-from datagen.sampling import resolve_clips
+from datagen.dataset import reader as dataset_io
+from datagen.dataset.config import load_config
+from datagen.dataset.layout import remove_temp_files
+from datagen.dataset.sampling import resolve_clips
+from datagen.dataset.writer import make_manifest, write_manifest
 
 ENTRY = REPO_ROOT / "datagen" / "__main__.py"
 
@@ -70,8 +72,8 @@ def prepare(config: str | Path, out: Path, num: int, seed: int) -> dict[str, Any
         raise GenerateError(f"--num and --seed must be non-negative (got {num}, {seed})")
     resolve_clips(cfg)  # an empty mocap selection fails here, before any work
     _check_writable(out)
+    from datagen.dataset.parts import PART_NAMES
     from datagen.mocap import canonical_joints
-    from datagen.parts import PART_NAMES
 
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
@@ -81,13 +83,13 @@ def prepare(config: str | Path, out: Path, num: int, seed: int) -> dict[str, Any
                                 "seed; use a new --out (or delete it) instead of mixing datasets")
         if old["num_samples"] != num:
             old["num_samples"] = num
-            dataset_io.write_manifest(out, old)
+            write_manifest(out, old)
         return cfg
-    manifest = dataset_io.make_manifest(
+    manifest = make_manifest(
         config=cfg, seed=seed, num_samples=num, blender_version=_blender_version(),
         joint_names=canonical_joints(), camera_models=[cfg["camera"]["model"]],
         part_names=["background", *PART_NAMES])
-    dataset_io.write_manifest(out, manifest)
+    write_manifest(out, manifest)
     return cfg
 
 
@@ -129,7 +131,7 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
     """Render ``indices`` in this process (needs bpy); returns how many were rendered."""
     from datagen.blender.worker import run_indices
 
-    dataset_io.remove_temp_files(out)
+    remove_temp_files(out)
     done = len(set(dataset_io.existing_ids(out, valid_only=True)) & {f"{i:08d}" for i in indices})
     progress = Progress(len(indices), done, out.name)
     try:

@@ -14,9 +14,7 @@ Pixels follow the OpenCV convention; scaling by s maps u to (u + 0.5) s - 0.5.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,15 +23,8 @@ import cv2
 import numpy as np
 
 from datagen.core.files import atomic_write
-from datagen.dataset_io import (
-    DatasetError,
-    existing_ids,
-    label_path,
-    read_image,
-    read_label,
-    read_mask,
-    relative_to_root,
-)
+from datagen.dataset.layout import DatasetError, label_path, relative_to_root
+from datagen.dataset.reader import existing_ids, read_image, read_label, read_mask
 from datagen.mocap import canonical_joints, canonical_parents
 
 #: Caption lines under each image.
@@ -183,25 +174,3 @@ def contact_sheet(out_dir: str | Path, dest_png: str | Path, n: int = 16, cols: 
             raise OSError(f"{dest_png}: cv2.imwrite failed")
 
     return atomic_write(dest_png, write)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m datagen.contact_sheet OUT --out sheet.png [--n 16] [--cols 4] [--tile W]``."""
-    parser = argparse.ArgumentParser(prog="python -m datagen.contact_sheet", description=__doc__.split("\n")[0])
-    parser.add_argument("dataset", type=Path, help="the dataset folder")
-    parser.add_argument("--out", type=Path, required=True, help="PNG file to write")
-    parser.add_argument("--n", type=int, default=16, help="number of samples (default 16)")
-    parser.add_argument("--cols", type=int, default=4, help="tiles per row (default 4)")
-    parser.add_argument("--tile", type=int, default=None, help="tile width in pixels (default: image width)")
-    args = parser.parse_args(argv)
-    try:
-        path = contact_sheet(args.dataset, args.out, args.n, args.cols, args.tile)
-    except (DatasetError, OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -20,7 +20,7 @@ from datagen.core.calibration import load_calibration
 from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import CameraModel, KannalaBrandt, Pinhole, from_dict
 from datagen.core.paths import data_dir
-from datagen.rigs import VIEWS16
+from datagen.dataset.rigs import VIEWS16
 
 
 class PlanError(ValueError):

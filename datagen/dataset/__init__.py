@@ -1,0 +1,1 @@
+"""Datasets: config, presets, rigs, sampling, labels, parts, writer/reader, generate, COCO, estimates."""

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from datagen.blender.retarget_cli import BODIES, run_retarget
 from datagen.core.paths import data_dir
-from datagen.retarget import check_quality
+from datagen.retarget.quality import check_quality
 
 
 def main() -> int:

@@ -32,7 +32,7 @@ def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[st
 
     from datagen.blender.retarget import posed_bone_ends, read_rig, retarget_onto
     from datagen.blender.retarget_cli import build_body
-    from datagen.retarget import quality
+    from datagen.retarget.quality import quality
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = build_body(body)
@@ -55,7 +55,7 @@ def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[st
 
 
 def assert_report(report: dict[str, Any]) -> None:
-    from datagen.retarget import check_quality
+    from datagen.retarget.quality import check_quality
 
     name = f"{report['clip']} -> {report['body']}"
     assert not check_quality(report), f"{name}: {check_quality(report)}"

@@ -9,16 +9,9 @@ import numpy as np
 import pytest
 
 from datagen.bodies import body_model
-from datagen.retarget import (
-    BoneMap,
-    RetargetError,
-    TargetRig,
-    check_quality,
-    matrices_to_quaternions,
-    quality,
-    retarget,
-    rotation_between,
-)
+from datagen.retarget.quality import check_quality, quality
+from datagen.retarget.rig import BoneMap, RetargetError, TargetRig
+from datagen.retarget.transfer import matrices_to_quaternions, retarget, rotation_between
 from tests.retarget_checks import SHORT_CLIPS, assert_report, short_motion
 
 
@@ -73,9 +66,9 @@ def test_retarget_maths_meets_thresholds(rel: str, start: int, count: int) -> No
 def test_rest_pose_difference_is_absorbed(monkeypatch: pytest.MonkeyPatch) -> None:
     """CMU rests splay the legs 20 degrees; the rig's legs hang straight: thighs still match exactly
     (with the foot-contact IK off, which otherwise bends the legs a few degrees in contacts)."""
-    import datagen.retarget
+    import datagen.retarget.transfer
 
-    monkeypatch.setattr(datagen.retarget, "IK_MAX_TURN_RAD", 0.0)
+    monkeypatch.setattr(datagen.retarget.transfer, "IK_MAX_TURN_RAD", 0.0)
     result = retarget(short_motion("mocap/cmu_bvh_mb/02_01.bvh", 1, 30), rig_from_body_model(),
                       BoneMap.load("mannequin"))
     assert quality(result)["segments"]["thigh"]["max_deg"] < 1e-4
@@ -129,12 +122,12 @@ def test_asset_bodies_meet_thresholds(body: str, rel: str, start: int, count: in
 
 
 def test_foot_contact_correction_reduces_skating(monkeypatch: pytest.MonkeyPatch) -> None:
-    import datagen.retarget
+    import datagen.retarget.transfer
 
     motion = short_motion("mocap/cmu_asfamc/49_08_cartwheel.amc", 0, 575)
     rig, bm = rig_from_body_model(), BoneMap.load("mannequin")
     with_ik = quality(retarget(motion, rig, bm))["foot_skating_ratio"]
-    monkeypatch.setattr(datagen.retarget, "IK_MAX_TURN_RAD", 0.0)
-    monkeypatch.setattr(datagen.retarget, "_contact_offset", lambda C, *a: np.zeros((len(C), 2)))
+    monkeypatch.setattr(datagen.retarget.transfer, "IK_MAX_TURN_RAD", 0.0)
+    monkeypatch.setattr(datagen.retarget.transfer, "_contact_offset", lambda C, *a: np.zeros((len(C), 2)))
     plain = quality(retarget(motion, rig, bm))["foot_skating_ratio"]
     assert with_ik < plain - 0.05 and with_ik < 1.1, (with_ik, plain)

@@ -87,7 +87,7 @@ def random_camera_model(model: str, width: int, height: int, seed: int, fov_deg:
 def body_joints(arm_obj: bpy.types.Object) -> tuple[list[str], np.ndarray]:
     """Canonical joint names and world positions (K, 3, metres) of a PoseSynth body as posed now."""
     from datagen.blender.retarget import read_rig
-    from datagen.retarget import BoneMap
+    from datagen.retarget.rig import BoneMap
 
     bone_map = BoneMap.load(str(arm_obj.get("posesynth_bone_map") or arm_obj.get("posesynth_body")))
     rig = read_rig(arm_obj)
@@ -144,7 +144,7 @@ def setup_camera(scene: bpy.types.Scene, model: CameraModel, egocentric: bool = 
     apply_camera_model(scene, camera, model, None)
     M = Matrix(blender_camera_matrix_world(T).tolist())
     if egocentric and body is not None:
-        from datagen.retarget import BoneMap
+        from datagen.retarget.rig import BoneMap
 
         bone_map = BoneMap.load(str(body.get("posesynth_bone_map") or body.get("posesynth_body")))
         head_bone = next(b for b, (h, _) in bone_map.bones.items() if h == "head")

@@ -59,7 +59,8 @@ from mathutils import Quaternion, Vector
 
 from datagen import mocap
 from datagen.mocap.skeleton import SourceMapping, Term
-from datagen.retarget import BoneMap, Retargeted, retarget, rotation_between
+from datagen.retarget.rig import BoneMap
+from datagen.retarget.transfer import Retargeted, retarget, rotation_between
 
 #: Canonical joints an estimate must have (directly or through its joint set) to drive a body.
 REQUIRED_JOINTS = ("head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist",

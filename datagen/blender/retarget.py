@@ -14,7 +14,8 @@ import numpy as np
 
 from datagen import mocap
 from datagen.blender import compat
-from datagen.retarget import BoneMap, Retargeted, TargetRig, retarget
+from datagen.retarget.rig import BoneMap, TargetRig
+from datagen.retarget.transfer import Retargeted, retarget
 
 
 def _ordered_bones(arm: bpy.types.Armature) -> list[bpy.types.Bone]:

@@ -27,7 +27,9 @@ import numpy as np
 from datagen import mocap
 from datagen.core.files import atomic_write, atomic_write_json
 from datagen.core.paths import input_file
-from datagen.retarget import REPORT_SEGMENTS, THRESHOLDS, Retargeted, RetargetError, check_quality, quality
+from datagen.retarget.quality import REPORT_SEGMENTS, THRESHOLDS, check_quality, quality
+from datagen.retarget.rig import RetargetError
+from datagen.retarget.transfer import Retargeted
 
 BODIES = ("mannequin", "makehuman", "quaternius")
 

@@ -22,7 +22,8 @@ from datagen.blender import compat
 from datagen.blender.retarget import read_rig
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
-from datagen.retarget import BoneMap, Retargeted, retarget
+from datagen.retarget.rig import BoneMap
+from datagen.retarget.transfer import Retargeted, retarget
 
 PERSON_PASS_INDEX = 1
 #: Seconds of motion on each side of a sample's frame that are retargeted with it.

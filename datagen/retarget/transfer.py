@@ -36,26 +36,14 @@ Method (``retarget``):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from datagen.mocap import Motion, SourceMapping, canonical_joints, detect_mapping, load_mapping
 from datagen.mocap import canonical_parents as mocap_canonical_parents
 from datagen.mocap.errors import MocapError
-
-#: Limb segments measured by :func:`quality` (canonical joint pairs, both sides).
-REPORT_SEGMENTS: dict[str, list[tuple[str, str]]] = {
-    "upper_arm": [("l_shoulder", "l_elbow"), ("r_shoulder", "r_elbow")],
-    "forearm": [("l_elbow", "l_wrist"), ("r_elbow", "r_wrist")],
-    "thigh": [("l_hip", "l_knee"), ("r_hip", "r_knee")],
-    "shin": [("l_knee", "l_ankle"), ("r_knee", "r_ankle")],
-    "foot": [("l_ankle", "l_toe"), ("r_ankle", "r_toe")],
-    "spine": [("pelvis", "spine_upper")],
-    "neck": [("spine_upper", "head")],
-}
+from datagen.retarget.rig import BoneMap, RetargetError, TargetRig
 
 #: Canonical chains whose overall direction is kept exact (the trunk and the neck): after the
 #: per-bone transfer, the chain's bones turn together about its first joint so that the rig's
@@ -63,10 +51,6 @@ REPORT_SEGMENTS: dict[str, list[tuple[str, str]]] = {
 CHAINS: tuple[tuple[str, str], ...] = (("pelvis", "spine_upper"), ("spine_upper", "head"))
 
 _MIN_SEGMENT_M = 1e-3  # shorter source segments have no direction: no swing, no rest alignment
-
-
-class RetargetError(ValueError):
-    """The motion, the rig or the bone map cannot be used; the message says what is wrong."""
 
 
 # ----------------------------------------------------------------------------------------------- rotations
@@ -117,152 +101,6 @@ def matrices_to_quaternions(R: np.ndarray) -> np.ndarray:
             flip = np.sum(q[f] * q[f - 1], axis=-1) < 0
             q[f, flip] *= -1
     return q
-
-
-# ----------------------------------------------------------------------------------------------- rig + map
-
-
-@dataclass
-class TargetRig:
-    """A body rig's rest pose.
-
-    Attributes:
-        name: rig (armature object) name.
-        bone_names: ``B`` bone names, parents before children.
-        parents: ``(B,)`` parent index, -1 for roots.
-        rest_rotations: ``(B, 3, 3)`` armature-space rest frames (``bone.matrix_local``), Y along the bone.
-        heads, tails: ``(B, 3)`` armature-space rest head and tail positions, metres.
-        object_matrix: ``(4, 4)`` the armature object's ``matrix_world`` (no scale).
-    """
-
-    name: str
-    bone_names: list[str]
-    parents: np.ndarray
-    rest_rotations: np.ndarray
-    heads: np.ndarray
-    tails: np.ndarray
-    object_matrix: np.ndarray = field(default_factory=lambda: np.eye(4))
-
-    def __post_init__(self) -> None:
-        self.parents = np.asarray(self.parents, dtype=np.int64)
-        self.rest_rotations = np.asarray(self.rest_rotations, dtype=np.float64)
-        self.heads = np.asarray(self.heads, dtype=np.float64)
-        self.tails = np.asarray(self.tails, dtype=np.float64)
-        self.object_matrix = np.asarray(self.object_matrix, dtype=np.float64)
-        n = len(self.bone_names)
-        if len(set(self.bone_names)) != n:
-            dup = sorted({b for b in self.bone_names if self.bone_names.count(b) > 1})
-            raise RetargetError(f"rig {self.name!r}: duplicate bone names {dup}")
-        for i, p in enumerate(self.parents):
-            if p >= i:
-                raise RetargetError(f"rig {self.name!r}: bones must be ordered parents first ({self.bone_names[i]})")
-        lengths = np.linalg.norm(self.tails - self.heads, axis=1)
-        if np.any(lengths < 1e-6):
-            bad = [self.bone_names[i] for i in np.flatnonzero(lengths < 1e-6)]
-            raise RetargetError(f"rig {self.name!r}: zero-length bones {bad}")
-        R = self.object_matrix[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-5):
-            raise RetargetError(f"rig {self.name!r}: the armature object is scaled or sheared; apply its scale first")
-
-    def index(self, bone: str) -> int:
-        return self.bone_names.index(bone)
-
-    @property
-    def world_rest_rotations(self) -> np.ndarray:
-        return self.object_matrix[:3, :3] @ self.rest_rotations
-
-    @property
-    def world_heads(self) -> np.ndarray:
-        return self.heads @ self.object_matrix[:3, :3].T + self.object_matrix[:3, 3]
-
-    @property
-    def world_tails(self) -> np.ndarray:
-        return self.tails @ self.object_matrix[:3, :3].T + self.object_matrix[:3, 3]
-
-
-@dataclass
-class BoneMap:
-    """Which rig bone realises which canonical segment.
-
-    Attributes:
-        name: the map's name.
-        root: the bone that carries the root translation.
-        bones: bone -> (canonical joint at its head, canonical joint it points to).
-        joints: canonical joint -> list of (weight, "head" | "tail", bone) giving its position on the
-            rig; derived from ``bones`` where not given (a canonical joint that is some mapped bone's
-            head or tail), plus explicit entries such as the pelvis as the mean of the hip bones' heads.
-    """
-
-    name: str
-    root: str
-    bones: dict[str, tuple[str, str]]
-    joints: dict[str, list[tuple[float, str, str]]] = field(default_factory=dict)
-    source: str = ""
-
-    def __post_init__(self) -> None:
-        canon = set(canonical_joints())
-        bad = sorted({j for pair in self.bones.values() for j in pair} - canon | set(self.joints) - canon)
-        if bad:
-            raise RetargetError(f"bone map {self.name!r}: unknown canonical joints {bad}")
-        derived: dict[str, list[tuple[float, str, str]]] = {}
-        for bone, (head, _tail) in self.bones.items():
-            derived.setdefault(head, [(1.0, "head", bone)])
-        for bone, (_head, tail) in self.bones.items():
-            if tail not in derived:
-                derived[tail] = [(1.0, "tail", bone)]
-        self.joints = {**derived, **self.joints}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "") -> BoneMap:
-        """Build from the JSON form (grammar: ``docs/bodies.md``)."""
-        where = source or "bone map"
-        try:
-            bones = {b: (v["head"], v["tail"]) for b, v in data["bones"].items() if v != "follow_parent"}
-            joints = {}
-            for c, spec in data.get("joints", {}).items():
-                terms = spec["mean"] if "mean" in spec else [spec]
-                joints[c] = [(1.0 / len(terms), "head" if "head" in t else "tail", t.get("head", t.get("tail")))
-                             for t in terms]
-            return cls(name=data.get("name", Path(source).stem), root=data["root"], bones=bones, joints=joints,
-                       source=source)
-        except (KeyError, TypeError, AttributeError) as exc:
-            raise RetargetError(f"{where}: malformed bone map ({exc!r} missing or wrong type)") from None
-
-    @classmethod
-    def load(cls, name_or_path: str | Path) -> BoneMap:
-        """Load ``datagen/bone_maps/NAME.json`` or a JSON file path, validated by
-        :func:`datagen.bodies_assets.load_bone_map` (which lists every problem of the file)."""
-        from datagen.bodies.bone_map import BoneMapError, load_bone_map
-
-        try:
-            asset_map = load_bone_map(name_or_path)
-        except BoneMapError as exc:
-            raise RetargetError(str(exc)) from None
-        bones = {b: (seg.head, seg.tail) for b, seg in asset_map.mapped.items()}
-        return cls(name=asset_map.name, root=asset_map.root, bones=bones,
-                   joints={c: list(terms) for c, terms in asset_map.joints.items()}, source=str(asset_map.path))
-
-    def check(self, rig: TargetRig) -> None:
-        """Raise RetargetError listing every mapped bone the rig lacks."""
-        used = {self.root, *self.bones, *(b for terms in self.joints.values() for _, _, b in terms)}
-        missing = sorted(used - set(rig.bone_names))
-        if missing:
-            raise RetargetError(
-                f"rig {rig.name!r} lacks bones named in bone map {self.name!r}: {', '.join(missing)}"
-            )
-        for needed in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle"):
-            if needed not in self.joints:
-                raise RetargetError(f"bone map {self.name!r}: canonical joint {needed!r} is not on the rig")
-
-    def positions(self, rig: TargetRig, heads: np.ndarray, tails: np.ndarray) -> tuple[list[str], np.ndarray]:
-        """Canonical joint positions (..., K, 3) from rig bone heads/tails (..., B, 3), canonical order."""
-        names = [c for c in canonical_joints() if c in self.joints]
-        out = np.zeros((*heads.shape[:-2], len(names), 3))
-        for k, c in enumerate(names):
-            for w, end, bone in self.joints[c]:
-                b = rig.index(bone)
-                out[..., k, :] += w * (heads[..., b, :] if end == "head" else tails[..., b, :])
-        return names, out
 
 
 # ----------------------------------------------------------------------------------------------- result
@@ -612,98 +450,3 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     return Retargeted(rig=rig, bone_map=bone_map, fps=motion.fps, local_rotations=L, root_location=root_loc,
                       world_rotations=W, world_heads=heads, world_tails=tails, scale_ratio=float(ratio),
                       source_canonical=C, canonical_names=cnames)
-
-
-# ----------------------------------------------------------------------------------------------- quality
-
-
-def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a, b = _normalize(a), _normalize(b)
-    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
-
-
-def foot_skating(names: list[str], P: np.ndarray, fps: float, grounded: np.ndarray | None = None,
-                 contact_height: float = 0.05) -> tuple[float, np.ndarray]:
-    """Mean horizontal speed (m/s) of the feet while grounded, and the grounded mask (F-1, 2).
-
-    A foot (its toe joint, see :func:`foot_joint`) is grounded between two frames when it is within
-    ``contact_height`` metres of the clip's lowest foot point at both; pass ``grounded`` to reuse
-    another clip's mask.
-    """
-    toe = foot_joint(names)
-    toes = P[:, [names.index(f"l_{toe}"), names.index(f"r_{toe}")]]
-    if grounded is None:
-        floor = toes[..., 2].min()
-        low = toes[..., 2] < floor + contact_height
-        grounded = low[1:] & low[:-1]
-    speed = np.linalg.norm(np.diff(toes[..., :2], axis=0), axis=-1) * fps
-    return (float(speed[grounded].mean()) if grounded.any() else 0.0), grounded
-
-
-def quality(result: Retargeted, heads: np.ndarray | None = None, tails: np.ndarray | None = None) -> dict[str, Any]:
-    """Measured retarget quality: per-segment direction error, foot skating, pelvis height.
-
-    ``heads``/``tails`` (F, B, 3, world) are the posed bone ends to judge, e.g. read back from
-    Blender after baking; default: ours. Foot skating is compared at the same frames (where the
-    source foot is grounded), with the rig's speed divided by the leg-length ratio.
-    """
-    src_names, src = result.canonical_names, result.source_canonical
-    tgt_names, tgt = result.target_canonical(heads, tails)
-    segments: dict[str, dict[str, float]] = {}
-    for seg, pairs in REPORT_SEGMENTS.items():
-        errs = []
-        for a, b in pairs:
-            if b not in tgt_names and b.endswith("_toe"):  # rigs with no toe bone: ankle -> toe tip
-                b = f"{b}_tip"
-            if a in tgt_names and b in tgt_names:
-                ds = src[:, src_names.index(b)] - src[:, src_names.index(a)]
-                dt = tgt[:, tgt_names.index(b)] - tgt[:, tgt_names.index(a)]
-                ok = np.linalg.norm(ds, axis=1) > _MIN_SEGMENT_M
-                errs.append(_angles_deg(ds[ok], dt[ok]))
-        if errs:
-            e = np.concatenate(errs)
-            segments[seg] = {"mean_deg": float(e.mean()), "p99_deg": float(np.percentile(e, 99)),
-                             "max_deg": float(e.max())}
-    common = [n for n in src_names if n in tgt_names]
-    src_skate, grounded = foot_skating(common, src[:, [src_names.index(n) for n in common]], result.fps)
-    tgt_skate, _ = foot_skating(common, tgt[:, [tgt_names.index(n) for n in common]], result.fps,
-                                grounded=grounded)
-    pelvis_s = src[:, src_names.index("pelvis"), 2] * result.scale_ratio
-    pelvis_t = tgt[:, tgt_names.index("pelvis"), 2]
-    height_err = np.abs(pelvis_t - pelvis_s) / np.maximum(np.abs(pelvis_s), 1e-6)
-    return {
-        "frames": int(result.num_frames),
-        "scale_ratio": result.scale_ratio,
-        "segments": segments,
-        "foot_skating_source_mps": src_skate,
-        "foot_skating_target_mps": tgt_skate / result.scale_ratio,
-        "foot_skating_ratio": (tgt_skate / result.scale_ratio) / src_skate if src_skate > 0 else 1.0,
-        "pelvis_height_rel_error_max": float(height_err.max()),
-    }
-
-
-#: Thresholds of the issue, checked by :func:`check_quality` and the tests.
-THRESHOLDS = {"mean_deg": 3.0, "p99_deg": 10.0, "foot_skating_ratio": 1.2, "pelvis_height_rel_error": 0.02}
-
-
-def check_quality(report: dict[str, Any]) -> list[str]:
-    """Problems with a :func:`quality` report against :data:`THRESHOLDS` (empty when it passes)."""
-    problems = []
-    for seg, s in report["segments"].items():
-        if s["mean_deg"] >= THRESHOLDS["mean_deg"]:
-            problems.append(f"{seg}: mean direction error {s['mean_deg']:.2f} deg >= {THRESHOLDS['mean_deg']}")
-        if s["p99_deg"] >= THRESHOLDS["p99_deg"]:
-            problems.append(f"{seg}: 99th percentile {s['p99_deg']:.2f} deg >= {THRESHOLDS['p99_deg']}")
-    if report["foot_skating_ratio"] > THRESHOLDS["foot_skating_ratio"]:
-        problems.append(f"foot skating {report['foot_skating_ratio']:.2f} x the source's")
-    if report["pelvis_height_rel_error_max"] > THRESHOLDS["pelvis_height_rel_error"]:
-        problems.append(f"pelvis height off by {100 * report['pelvis_height_rel_error_max']:.1f} %")
-    return problems
-
-
-if __name__ == "__main__":  # python -m datagen.retarget report|sheet ...
-    import sys
-
-    from datagen.blender.retarget_cli import main  # the CLI bakes into Blender, so it lives in the Blender layer
-
-    sys.exit(main())

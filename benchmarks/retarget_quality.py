@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from datagen.blender.retarget_cli import BODIES, run_retarget
+from datagen.blender.retarget_run import BODIES, run_retarget
 from datagen.core.paths import data_dir
 from datagen.retarget.quality import check_quality
 

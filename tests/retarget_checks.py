@@ -31,7 +31,7 @@ def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[st
     import bpy
 
     from datagen.blender.retarget import posed_bone_ends, read_rig, retarget_onto
-    from datagen.blender.retarget_cli import build_body
+    from datagen.blender.retarget_run import build_body
     from datagen.retarget.quality import quality
 
     bpy.ops.wm.read_factory_settings(use_empty=True)

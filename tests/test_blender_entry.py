@@ -120,13 +120,13 @@ def test_no_matching_environment_exits_2_with_one_message(tmp_path: Path) -> Non
 
 @pytest.mark.blender_binary
 def test_import_failure_inside_blender_exits_1(tmp_path: Path) -> None:
-    """The environment is found, but the checkout lacks datagen.dataset: a traceback and status 1, not 0."""
+    """The environment is found, but the checkout lacks datagen.cli: a traceback and status 1, not 0."""
     tree = entry_only_tree(tmp_path / "checkout")
     (tree / ".venv").symlink_to(REPO_ROOT / ".venv")
     proc = run_as_user([find_blender(), "-b", "--python", "datagen/__main__.py", "--", "--config", "external_pinhole",
                         "--out", str(tmp_path / "out"), "--num", "1"], tree)
     assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert "ModuleNotFoundError: No module named 'datagen.dataset'" in proc.stderr
+    assert "ModuleNotFoundError: No module named 'datagen.cli'" in proc.stderr
 
 
 @pytest.mark.blender_binary

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from datagen.__main__ import main
+from datagen.cli.generate import main
 from datagen.core.blender_process import blender_env
 from datagen.core.paths import REPO_ROOT
 from datagen.dataset import reader as dataset_io

@@ -1,8 +1,8 @@
-"""``python -m datagen.retarget report|sheet ...``: the command line bakes into Blender, so it lives in that layer."""
+"""``python -m datagen.retarget report|sheet ...`` (the command line: :mod:`datagen.cli.retarget`)."""
 
 if __name__ == "__main__":
     import sys
 
-    from datagen.blender.retarget_cli import main
+    from datagen.cli.retarget import main
 
     sys.exit(main())

@@ -105,3 +105,24 @@ def check_quality(report: dict[str, Any]) -> list[str]:
     if report["pelvis_height_rel_error_max"] > THRESHOLDS["pelvis_height_rel_error"]:
         problems.append(f"pelvis height off by {100 * report['pelvis_height_rel_error_max']:.1f} %")
     return problems
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """A plain-text table of a quality report."""
+    lines = [f"{report['clip']} -> {report['body']}: {report['frames']} frames, leg-length ratio "
+             f"{report['scale_ratio']:.3f}",
+             f"  {'segment':<10} {'mean':>7} {'p99':>7} {'max':>7}   (degrees; thresholds mean < "
+             f"{THRESHOLDS['mean_deg']:g}, p99 < {THRESHOLDS['p99_deg']:g})"]
+    for seg in REPORT_SEGMENTS:
+        s = report["segments"].get(seg)
+        if s:
+            lines.append(f"  {seg:<10} {s['mean_deg']:7.3f} {s['p99_deg']:7.3f} {s['max_deg']:7.3f}")
+    lines.append(f"  foot skating {report['foot_skating_target_mps']:.3f} m/s (normalised) vs source "
+                 f"{report['foot_skating_source_mps']:.3f} m/s: ratio {report['foot_skating_ratio']:.3f} "
+                 f"(threshold {THRESHOLDS['foot_skating_ratio']:g})")
+    lines.append(f"  pelvis height error max {100 * report['pelvis_height_rel_error_max']:.3f} % "
+                 f"(threshold {100 * THRESHOLDS['pelvis_height_rel_error']:g} %)")
+    lines.append(f"  Blender's evaluated pose vs our FK: {1e3 * report['blender_vs_ours_max_m']:.4f} mm max")
+    problems = check_quality(report)
+    lines.append("  PASS" if not problems else "  FAIL: " + "; ".join(problems))
+    return "\n".join(lines)

@@ -19,7 +19,7 @@ def test_only_compat_branches_on_version() -> None:
     from datagen.core.paths import REPO_ROOT
 
     offenders = []
-    for folder in ("datagen", "pipeline", "addon"):
+    for folder in ("datagen", "pipeline", "addon", "demo"):
         for path in (REPO_ROOT / folder).rglob("*.py"):
             if path.name == "compat.py" and path.parent.name == "blender":
                 continue

@@ -349,13 +349,14 @@ def test_manifest_matches_the_data_dir() -> None:
 
 
 def test_demo_files_are_in_the_manifest() -> None:
-    from datagen import demo
     from datagen.bodies import makehuman as bodies_assets
     from datagen.bodies.gltf import QUATERNIUS_FILE
     from datagen.dataset import config
+    from demo.estimates import DEFAULT_PHOTO
+    from demo.geometry import DEFAULT_CLIP
 
     listed = {e.path for e in load_manifest().entries}
-    named = [demo.DEFAULT_CLIP.as_posix(), demo.DEFAULT_PHOTO.as_posix(), QUATERNIUS_FILE,
+    named = [DEFAULT_CLIP.as_posix(), DEFAULT_PHOTO.as_posix(), QUATERNIUS_FILE,
              *bodies_assets.MAKEHUMAN_FILES.values()]
     assert [p for p in named if p not in listed] == []
     for pattern in config.DEFAULTS["motion"]["clips"]:

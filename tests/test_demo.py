@@ -7,9 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from datagen import demo
 from datagen.core import cameras
 from datagen.core.geometry import transform_points
+from demo import cli as demo
+from demo.geometry import TILE
 
 
 def test_demo_writes_sheet_and_consistent_projections(tmp_path: Path, capsys) -> None:
@@ -17,7 +18,7 @@ def test_demo_writes_sheet_and_consistent_projections(tmp_path: Path, capsys) ->
     printed = capsys.readouterr().out
     assert "contact_sheet.png" in printed and "xr_egopose16" in printed
     sheet = cv2.imread(str(tmp_path / "contact_sheet.png"))
-    assert sheet.shape == (2 * demo.TILE, 3 * demo.TILE, 3)
+    assert sheet.shape == (2 * TILE, 3 * TILE, 3)
     assert sheet.std() > 5  # something was drawn
     data = json.loads((tmp_path / "projections.json").read_text())
     assert len(data["samples"]) == 3
@@ -109,8 +110,8 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
     rows = [1] * (2 if a_ran else 0) + [1]  # A on the pinhole render, A on the photo; B on the fisheye render
     assert sorted(summary["sheet_rows"]) == rows
     sheet = cv2.imread(str(out / "estimates_sheet.png"))
-    cell_h = demo.TILE + caption_height(demo.TILE) + 14
-    assert sheet.shape == (len(rows) * cell_h, demo.TILE, 3)
+    cell_h = TILE + caption_height(TILE) + 14
+    assert sheet.shape == (len(rows) * cell_h, TILE, 3)
 
 
 def test_demo_reports_a_missing_clip(tmp_path: Path, capsys) -> None:

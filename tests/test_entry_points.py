@@ -27,6 +27,7 @@ ENTRY_POINTS = {
     "datagen.contact_sheet": "usage: python -m datagen.contact_sheet ",
     "datagen.coco": "usage: python -m datagen.coco ",
     "datagen.demo": "usage: python -m datagen.demo ",
+    "demo": "usage: python -m datagen.demo ",
     "datagen.data": "usage: python -m datagen.data ",
     "datagen.data fetch": "usage: python -m datagen.data fetch ",
     "datagen.data where": "usage: python -m datagen.data where ",

@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 #: Top-level packages whose modules make up the import graph.
-PACKAGES = ("datagen", "pipeline", "addon")
+PACKAGES = ("datagen", "pipeline", "addon", "demo")
 
 #: Entry scripts (run as files, never imported) that are parsed as well, as glob patterns.
 ENTRY_SCRIPTS = ("scripts/*.py", "benchmarks/*.py", "blend_templates/*.py", "tests/blender_scripts/*.py",
@@ -46,9 +46,9 @@ BLENDER_ALLOWED = (
     "benchmarks/*.py",  # benchmarks run inside Blender (bpy module)
 )
 
-#: datagen files allowed to import pipeline. The demo trains/evaluates a model on generated
-#: data; the next restructuring moves it to a top-level demo, outside datagen.
-DATAGEN_MAY_IMPORT_PIPELINE = frozenset({"datagen/demo.py"})
+#: datagen files allowed to import pipeline: none. The demo, which runs the estimators on generated
+#: data, is the top-level ``demo`` package, above both (it may import datagen and pipeline).
+DATAGEN_MAY_IMPORT_PIPELINE: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -276,6 +276,13 @@ def test_datagen_does_not_import_pipeline() -> None:
            and imp.file not in DATAGEN_MAY_IMPORT_PIPELINE]
     assert not bad, "datagen imports pipeline (the dependency goes the other way):\n" + "\n".join(
         imp.where() for imp in bad)
+
+
+def test_nothing_imports_the_demo() -> None:
+    """``demo`` is the top layer: neither datagen, pipeline nor the add-on import it."""
+    bad = [imp for imp in graph().imports
+           if imp.file.startswith(("datagen/", "pipeline/", "addon/")) and imp.target.split(".")[0] == "demo"]
+    assert not bad, "the demo is imported from below it:\n" + "\n".join(imp.where() for imp in bad)
 
 
 def test_no_import_cycles() -> None:

@@ -52,7 +52,7 @@ def test_depth_is_camera_z_and_ray_distance_at_every_pixel_centre() -> None:
 def mannequin_scene():  # type: ignore[no-untyped-def]
     bpy = pytest.importorskip("bpy")
     from datagen.blender.mannequin import build_mannequin
-    from datagen.blender.render import setup_cycles
+    from datagen.blender.render_setup import setup_cycles
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -70,7 +70,8 @@ def test_mannequin_passes_and_scene_state_is_restored(mannequin_scene) -> None: 
 
     from datagen.blender import compat
     from datagen.blender.mannequin import mannequin_mesh
-    from datagen.blender.render import new_camera, render_camera
+    from datagen.blender.render import render_camera
+    from datagen.blender.render_setup import new_camera
     from datagen.bodies.body_model import PART_IDS
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera, transform_points
@@ -130,7 +131,8 @@ def test_mannequin_passes_and_scene_state_is_restored(mannequin_scene) -> None: 
 @pytest.mark.bpy
 def test_camera_settings_and_refusals(mannequin_scene) -> None:  # type: ignore[no-untyped-def]
     from datagen.blender import compat
-    from datagen.blender.render import configure_camera, new_camera, render_passes
+    from datagen.blender.render import render_passes
+    from datagen.blender.render_setup import configure_camera, new_camera
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera, world_to_camera_from_blender
     from datagen.render.blender_pinhole import blender_pinhole_params

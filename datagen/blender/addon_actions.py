@@ -134,7 +134,7 @@ def setup_camera(scene: bpy.types.Scene, model: CameraModel, egocentric: bool = 
     is parented to the body's head bone so that it follows the animation. The camera becomes the
     scene camera; returns it.
     """
-    from datagen.blender.render import new_camera
+    from datagen.blender.render_setup import new_camera
 
     if camera is None:
         existing = scene.objects.get(name)
@@ -212,13 +212,14 @@ def render_preview(scene: bpy.types.Scene, camera: bpy.types.Object | None = Non
                    path: str | Path | None = None) -> Path:
     """Render the scene from ``camera`` (default: the scene camera) with its exact model; return the PNG.
 
-    Cycles on the CPU (:func:`datagen.blender.render.setup_cycles`, ``samples`` per pixel, no
+    Cycles on the CPU (:func:`datagen.blender.render_setup.setup_cycles`, ``samples`` per pixel, no
     denoising), colour only; a scene without world and lights is lit by a temporary grey world.
     The PNG (default :func:`default_preview_path`) is kept as the image ``PoseSynth Preview``; its
     camera (spec with ``world_to_camera``) is written to :func:`camera_file_of` so that an estimate
     of it can be placed at the real camera.
     """
-    from datagen.blender.render import render_camera, setup_cycles
+    from datagen.blender.render import render_camera
+    from datagen.blender.render_setup import setup_cycles
     from datagen.core.files import atomic_write_json
 
     camera = camera or scene.camera

@@ -154,7 +154,7 @@ def apply_camera_model(scene: bpy.types.Scene, camera: bpy.types.Object, model: 
                        world_to_camera: np.ndarray | None = None, configure_render: bool = True) -> None:
     """Set ``camera`` to ``model`` and store the model as JSON in its ``posesynth_camera`` property.
 
-    Pinhole: :func:`datagen.blender.render.configure_camera` (exact). Fisheye: a Cycles
+    Pinhole: :func:`datagen.blender.render_setup.configure_camera` (exact). Fisheye: a Cycles
     ``FISHEYE_EQUIDISTANT`` panorama (:func:`datagen.blender.compat.set_panorama`) over the model's
     W x H image with ``fisheye_fov = W / f`` (radians), i.e. an equidistant lens with the model's
     focal length about the image centre: exact for a native equidistant model (square, centred);
@@ -162,7 +162,7 @@ def apply_camera_model(scene: bpy.types.Scene, camera: bpy.types.Object, model: 
     renders the exact model). ``world_to_camera`` (OpenCV 4x4) sets the pose. The scene's
     resolution, pixel aspect and camera are set too, unless ``configure_render`` is False.
     """
-    from datagen.blender.render import configure_camera
+    from datagen.blender.render_setup import configure_camera
 
     with _keep_render_settings(scene, keep=not configure_render):
         if isinstance(model, Pinhole):

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from datagen.blender.render import render_camera, setup_cycles
+from datagen.blender.render import render_camera
+from datagen.blender.render_setup import setup_cycles
 from datagen.blender.scene import build_sample_scene, camera_pose
 from datagen.core import cameras
 from datagen.core.paths import data_dir

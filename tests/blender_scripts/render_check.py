@@ -160,7 +160,8 @@ def run_marker_check(kind: str = "fisheye", seed: int = 0, size: int = 128, supe
     import numpy as np
 
     from datagen.blender import compat
-    from datagen.blender.render import new_camera, render_camera, render_passes, setup_cycles
+    from datagen.blender.render import render_camera, render_passes
+    from datagen.blender.render_setup import new_camera, setup_cycles
     from datagen.core.camera_samplers import FisheyeSampler
     from datagen.core.cameras import Pinhole
     from datagen.core.geometry import invert_rigid, look_at_world_to_camera, transform_points
@@ -301,7 +302,8 @@ def run_depth_check(spp: int = 1) -> dict[str, Any]:
     from mathutils import Matrix
 
     from datagen.blender import compat
-    from datagen.blender.render import new_camera, render_camera, render_passes, setup_cycles
+    from datagen.blender.render import render_camera, render_passes
+    from datagen.blender.render_setup import new_camera, setup_cycles
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera
     from datagen.render.warp import EquidistantRender
@@ -390,7 +392,8 @@ def run_timing(size: int = 256, spp: int = 16, denoise: bool = True, supersample
 
     from datagen.blender import compat
     from datagen.blender.mannequin import apply_appearance, build_mannequin
-    from datagen.blender.render import new_camera, render_camera, setup_cycles
+    from datagen.blender.render import render_camera
+    from datagen.blender.render_setup import new_camera, setup_cycles
     from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
     from datagen.core.geometry import look_at_world_to_camera
 

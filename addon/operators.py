@@ -92,14 +92,15 @@ class SetupCamera(bpy.types.Operator):
             body = None
         try:
             from datagen.blender import addon_actions as actions
+            from datagen.core.camera_samplers import random_camera_model, ui_camera_model
 
             if self.randomise:
-                model = actions.random_camera_model(self.model, self.width, self.height, self.seed, self.fov_deg)
+                model = random_camera_model(self.model, self.width, self.height, self.seed, self.fov_deg)
                 settings.focal_px = model.fx
                 settings.k1, settings.k2 = (tuple(model.k[:2]) if hasattr(model, "k") else (0.0, 0.0))
                 settings.camera_seed = self.seed + 1
             else:
-                model = actions.ui_camera_model(self.model, self.width, self.height, self.focal_px, self.fov_deg,
+                model = ui_camera_model(self.model, self.width, self.height, self.focal_px, self.fov_deg,
                                            self.k1, self.k2)
             cam = actions.setup_camera(context.scene, model, self.egocentric, body)
         except Exception as exc:
@@ -158,15 +159,16 @@ class RenderDataset(bpy.types.Operator):
 
     def _start(self, context: bpy.types.Context) -> Any:
         from datagen.blender import addon_actions as actions
+        from datagen.dataset.jobs import dataset_config, start_dataset_job
 
         out = _path(self.directory)
         if not out or out.startswith("//"):
             raise ValueError("choose an output folder (or save the .blend file for a '//' path)")
         prefs = preferences.get(context)
-        cfg = actions.dataset_config(self.preset, self.width, self.height, self.samples,
+        cfg = dataset_config(self.preset, self.width, self.height, self.samples,
                                 [_path(self.clip)] if self.clip else None, [self.body] if self.body else None)
         blender = _path(prefs.blender_binary) or actions.this_blender()
-        return actions.start_dataset_job(cfg, out, self.count, self.seed, blender, _path(prefs.data_dir) or None)
+        return start_dataset_job(cfg, out, self.count, self.seed, blender, _path(prefs.data_dir) or None)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         """Synchronous: start the job and wait for it (scripts and background mode)."""
@@ -292,14 +294,14 @@ class EstimateImage(bpy.types.Operator):
         try:
             from datagen.blender import addon_actions as actions
             from datagen.blender.estimate_import import import_estimate
-            from datagen.dataset.estimators import ESTIMATORS, run_estimator
+            from datagen.dataset.estimators import ESTIMATORS, known_camera_of, pipeline_checkout, run_estimator
 
             name = ESTIMATORS[self.estimator]
             out = _path(self.filepath) or str(actions.default_estimate_path(image, name))
             checkpoint = _path(self.checkpoint) or _path(getattr(prefs, f"checkpoint_{self.estimator.lower()}"))
             run_estimator(_path(self.python) or _path(prefs.estimator_python), name, image, out, prefs.device,
-                             actions.known_camera_of(image), checkpoint or None,
-                             search_path=actions.pipeline_checkout())
+                             known_camera_of(image), checkpoint or None,
+                             search_path=pipeline_checkout())
             settings.estimate_path = out
             if self.import_result:
                 arm = import_estimate(out, context.scene)

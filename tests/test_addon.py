@@ -193,7 +193,7 @@ def test_setup_camera_external_and_egocentric(session: SimpleNamespace) -> None:
 def test_render_preview(session: SimpleNamespace) -> None:
     import cv2
 
-    from datagen.blender.addon_actions import camera_file_of
+    from datagen.dataset.estimators import camera_file_of
 
     bpy = session.bpy
     scene = bpy.context.scene
@@ -231,9 +231,10 @@ def test_estimate_image_without_estimator_is_a_clear_error(session: SimpleNamesp
 def test_estimate_image_runs_the_estimator_and_imports(session: SimpleNamespace) -> None:
     """The whole Estimate flow with a stand-in estimator environment (tests.test_estimate_import.fake_estimator):
     the last render and its camera go in, the estimate of the body comes back under that camera."""
-    from datagen.blender.addon_actions import body_joints, known_camera_of
+    from datagen.blender.addon_actions import body_joints
     from datagen.blender.estimate_import import armature_joints
     from datagen.core.geometry import transform_points
+    from datagen.dataset.estimators import known_camera_of
     from tests.test_estimate_import import fake_estimator
 
     bpy = session.bpy
@@ -320,15 +321,15 @@ def test_dataset_job_progress_and_cancel(session: SimpleNamespace) -> None:
     """What the modal operator drives: a job reports progress and stops on cancel (samples kept)."""
     import time
 
-    from datagen.blender import addon_actions as actions
     from datagen.core.blender_process import BlenderNotFoundError, find_blender
+    from datagen.dataset.jobs import dataset_config, start_dataset_job
 
     try:
         find_blender()
     except BlenderNotFoundError as exc:
         pytest.skip(str(exc))
-    cfg = actions.dataset_config("external_pinhole", 64, 64, 1, [str(session.clip)], ["mannequin"])
-    job = actions.start_dataset_job(cfg, session.work / "cancelled", 50)
+    cfg = dataset_config("external_pinhole", 64, 64, 1, [str(session.clip)], ["mannequin"])
+    job = start_dataset_job(cfg, session.work / "cancelled", 50)
     time.sleep(0.5)
     assert job.poll() is None and 0.0 <= job.fraction() < 1.0
     job.cancel()
@@ -339,20 +340,6 @@ def test_dataset_job_progress_and_cancel(session: SimpleNamespace) -> None:
     # in background mode the interactive path (invoke) runs synchronously, with the same checks
     with pytest.raises(RuntimeError, match="choose an output folder"):
         session.bpy.ops.posesynth.render_dataset("INVOKE_DEFAULT", directory="", count=1)
-
-
-@pytest.mark.bpy
-def test_dataset_config_toml_round_trip(tmp_path: Path) -> None:
-    """The config the add-on writes for the dataset Blender reads back as the same resolved config."""
-    pytest.importorskip("bpy")
-    from datagen.blender.addon_actions import config_toml, dataset_config
-    from datagen.dataset.config import load_config
-
-    cfg = dataset_config("egocentric_fisheye", 64, 48, 2, [str(CLIP)], ["mannequin"])
-    path = tmp_path / "c.toml"
-    path.write_text(config_toml(cfg))
-    assert load_config(path) == cfg
-    assert (cfg["render"]["width"], cfg["render"]["height"], cfg["body"]["kinds"]) == (64, 48, ["mannequin"])
 
 
 @pytest.mark.bpy

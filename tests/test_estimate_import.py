@@ -322,7 +322,8 @@ def test_pinhole_camera_reproduces_the_intrinsics(bpy_scene: Any, labels: list[d
 @pytest.mark.bpy
 def test_no_camera_pose_puts_the_camera_at_the_origin_looking_along_y(bpy_scene: Any,
                                                                       labels: list[dict[str, Any]]) -> None:
-    from datagen.blender.estimate_import import DEFAULT_WORLD_TO_CAMERA, armature_joints, import_estimate
+    from datagen.blender.estimate_import import armature_joints, import_estimate
+    from datagen.dataset.estimate_layout import DEFAULT_WORLD_TO_CAMERA
 
     est = ef.estimate_from_label(labels[0])
     est["camera"].pop("world_to_camera")

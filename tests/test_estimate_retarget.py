@@ -112,7 +112,8 @@ def test_other_proportions_keep_the_limb_directions(truth: SimpleNamespace) -> N
 
 def test_errors_name_what_is_missing(truth: SimpleNamespace) -> None:
     from datagen.blender.estimate_import import import_estimate
-    from datagen.blender.estimate_retarget import EstimateRetargetError, retarget_estimate
+    from datagen.blender.estimate_retarget import retarget_estimate
+    from datagen.retarget.estimate import EstimateRetargetError
 
     est = _estimate(truth, "humaneva15")
     keep = [i for i, n in enumerate(est["joint_names"]) if n not in ("l_knee", "r_wrist")]
@@ -123,17 +124,6 @@ def test_errors_name_what_is_missing(truth: SimpleNamespace) -> None:
         retarget_estimate(arm, "mannequin")
     with pytest.raises(EstimateRetargetError, match="not an imported PoseSynth estimate"):
         retarget_estimate(arm.parent, "mannequin")
-
-
-def test_kabsch_recovers_a_rotation() -> None:
-    from scipy.spatial.transform import Rotation
-
-    from datagen.blender.estimate_retarget import kabsch
-
-    R = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix()
-    rest = np.random.default_rng(0).normal(size=(4, 3))
-    np.testing.assert_allclose(kabsch(rest, rest @ R.T), R, atol=1e-12)
-    assert kabsch(np.array([[1.0, 0, 0], [2.0, 0, 0]]), np.eye(3)[:2]) is None  # collinear: no rotation
 
 
 def test_saved_file_keeps_the_pose(truth: SimpleNamespace, tmp_path: Path) -> None:

@@ -6,30 +6,27 @@ estimates. Frames and units as in DESIGN.md (world = Blender world, metres, Z up
 OpenCV world-to-camera; pixels with (0, 0) at the centre of the top-left pixel).
 """
 
-
 from __future__ import annotations
 
-import json
 import math
-import os
-import subprocess
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
 from datagen.blender import compat
+from datagen.blender.estimate_import import apply_camera_model, camera_model_of
+from datagen.core.cameras import CameraModel, Pinhole
+from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
 
 #: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
-from datagen.blender.estimate_import import _unit, apply_camera_model, camera_model_of
-from datagen.core.cameras import CameraModel, Equidistant, KannalaBrandt, Pinhole
-from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
+from datagen.dataset.estimate_layout import _unit
+from datagen.dataset.estimators import camera_file_of
+from datagen.dataset.jobs import DatasetJob
 
 
 def retarget_mocap(scene: bpy.types.Scene, motion_path: str | Path, body: str = "mannequin",
@@ -49,39 +46,6 @@ def retarget_mocap(scene: bpy.types.Scene, motion_path: str | Path, body: str = 
     retarget_onto(arm, path)
     arm["posesynth_motion"] = str(path)
     return arm
-
-
-def ui_camera_model(model: str, width: int, height: int, focal_px: float = 0.0, fov_deg: float = 190.0,
-                    k1: float = 0.0, k2: float = 0.0) -> CameraModel:
-    """A camera model from the panel's settings.
-
-    ``model`` "PINHOLE" or "FISHEYE"; ``focal_px`` pixels (0: automatic — a 50 degree horizontal
-    field of view for a pinhole, the equidistant focal length of ``fov_deg`` for a fisheye);
-    principal point at the image centre; fisheye: Kannala-Brandt with k1, k2 (k3 = k4 = 0) and
-    field of view ``fov_deg`` (degrees). Raises CameraModelError for invalid values.
-    """
-    from datagen.core.cameras import equidistant_focal
-
-    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
-    if model.upper() == "PINHOLE":
-        f = focal_px or (width / 2.0) / math.tan(math.radians(50.0) / 2.0)
-        return Pinhole(fx=f, fy=f, cx=cx, cy=cy, width=width, height=height)
-    if model.upper() != "FISHEYE":
-        raise ValueError(f"camera model {model!r}: expected PINHOLE or FISHEYE")
-    f = focal_px or equidistant_focal(width, fov_deg)
-    if k1 == 0.0 and k2 == 0.0:
-        return Equidistant(fx=f, fy=f, cx=cx, cy=cy, width=width, height=height, fov_deg=fov_deg)
-    return KannalaBrandt(fx=f, fy=f, cx=cx, cy=cy, k=(k1, k2), width=width, height=height, fov_deg=fov_deg)
-
-
-def random_camera_model(model: str, width: int, height: int, seed: int, fov_deg: float = 190.0) -> CameraModel:
-    """A random camera like the dataset presets draw (PinholeSampler / paper-B FisheyeSampler)."""
-    from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
-
-    rng = np.random.default_rng(seed)
-    if model.upper() == "PINHOLE":
-        return PinholeSampler(width, height).sample(rng)
-    return FisheyeSampler(width, height, fov_deg).sample(rng)
 
 
 def body_joints(arm_obj: bpy.types.Object) -> tuple[list[str], np.ndarray]:
@@ -182,12 +146,6 @@ def default_preview_path() -> Path:
     return Path(bpy.app.tempdir or tempfile.gettempdir()) / "posesynth_preview.png"
 
 
-def camera_file_of(image: str | Path) -> Path:
-    """The camera file written next to a PoseSynth render (``NAME.camera.json``)."""
-    image = Path(image)
-    return image.with_name(image.stem + ".camera.json")
-
-
 # --- compat shim candidate (move to datagen/blender/compat.py next to ensure_material_nodes) ---
 @contextmanager
 def _default_lighting(scene: bpy.types.Scene) -> Iterator[None]:
@@ -244,167 +202,6 @@ def default_estimate_path(image: str | Path, estimator: str) -> Path:
     return Path(bpy.app.tempdir or tempfile.gettempdir()) / f"{Path(image).stem}.{estimator}.estimate.json"
 
 
-def pipeline_checkout() -> Path | None:
-    """The PoseSynth checkout this ``datagen`` runs from when it holds the estimators (``pipeline/``),
-    to be put on the estimator Python's path; None for an installed add-on (its copy has no pipeline)."""
-    from datagen.core.paths import REPO_ROOT
-
-    return REPO_ROOT if (REPO_ROOT / "pipeline" / "__init__.py").is_file() else None
-
-
-def known_camera_of(image: str | Path) -> dict[str, Any] | None:
-    """The camera spec written next to a PoseSynth render (:func:`render_preview`), or None."""
-    path = camera_file_of(image)
-    if not path.is_file():
-        return None
-    return json.loads(path.read_text(encoding="utf-8"))
-
-
-# --------------------------------------------------------------------------- dataset jobs (bpy-free)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"config value {value!r} is not finite")
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)  # a JSON string is a valid TOML basic string
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"config value {value!r} cannot be written as TOML")
-
-
-def config_toml(cfg: Mapping[str, Mapping[str, Any]]) -> str:
-    """A resolved dataset config (sections of scalars and lists) as TOML text."""
-    lines = []
-    for section, values in cfg.items():
-        lines.append(f"[{section}]")
-        lines += [f"{key} = {_toml_value(v)}" for key, v in values.items()]
-        lines.append("")
-    return "\n".join(lines)
-
-
-def _label_count(out: Path) -> int:
-    folder = out / "labels"
-    if not folder.is_dir():
-        return 0
-    return sum(1 for p in folder.iterdir() if p.suffix == ".json" and not p.name.startswith("."))
-
-
-@dataclass
-class DatasetJob:
-    """A dataset rendering in a separate Blender process (``blender -b --python datagen/__main__.py``).
-
-    Attributes:
-        out: the dataset folder; num: samples asked for; command: the argument list (no shell);
-        config: the TOML config file written for it (temporary folder); log: the process's stdout +
-        stderr (temporary folder); :meth:`cleanup` removes both.
-    """
-
-    out: Path
-    num: int
-    command: list[str]
-    config: Path
-    log: Path
-    process: subprocess.Popen = field(repr=False)
-    cancelled: bool = False
-
-    def done(self) -> int:
-        """Samples finished so far (label files in ``out/labels``)."""
-        return _label_count(self.out)
-
-    def fraction(self) -> float:
-        """Progress in [0, 1]."""
-        return min(1.0, self.done() / self.num) if self.num else 1.0
-
-    def poll(self) -> int | None:
-        """The process's exit status, or None while it runs."""
-        return self.process.poll()
-
-    def wait(self, timeout: float | None = None) -> int:
-        """Wait for the process; returns its exit status."""
-        return self.process.wait(timeout=timeout)
-
-    def cancel(self) -> None:
-        """Stop the process (terminate, then kill after 5 s); finished samples stay (a rerun resumes)."""
-        self.cancelled = True
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-
-    def cleanup(self) -> None:
-        """Remove the temporary config, and the log unless the process failed (call when it has ended)."""
-        self.config.unlink(missing_ok=True)
-        if self.process.poll() == 0:
-            self.log.unlink(missing_ok=True)
-
-    def log_tail(self, lines: int = 5) -> str:
-        """The last ``lines`` lines of the process's output."""
-        try:
-            text = self.log.read_text(encoding="utf-8", errors="replace")
-        except OSError:
-            return ""
-        return "\n".join(text.strip().splitlines()[-lines:])
-
-
-def dataset_config(preset: str, width: int | None = None, height: int | None = None, samples: int | None = None,
-                   clips: Sequence[str] | None = None, bodies: Sequence[str] | None = None) -> dict[str, Any]:
-    """The resolved config of ``preset`` (name or TOML file) with the panel's overrides (validated)."""
-    from datagen.dataset.config import load_config, validate
-
-    cfg = load_config(preset)
-    if width:
-        cfg["render"]["width"] = int(width)
-    if height:
-        cfg["render"]["height"] = int(height)
-    if samples:
-        cfg["render"]["samples"] = int(samples)
-    if clips:
-        cfg["motion"]["clips"] = [str(Path(c).expanduser().resolve()) for c in clips]
-        cfg["motion"]["exclude"] = []
-    if bodies:
-        cfg["body"]["kinds"] = list(bodies)
-    return validate(cfg, f"preset {preset}")
-
-
-def start_dataset_job(cfg: Mapping[str, Any], out: str | Path, num: int, seed: int = 0, blender: str | None = None,
-                      data_dir: str | Path | None = None) -> DatasetJob:
-    """Start rendering ``num`` samples of ``cfg`` into ``out`` in a Blender process; return the job.
-
-    ``blender``: the Blender executable (default :func:`datagen.blender_process.find_blender`);
-    ``data_dir``: the data directory passed as ``$POSESYNTH_DATA_DIR``. The command is
-    ``datagen.generate.worker_command``'s (one shard of one), with this Blender.
-    """
-    from datagen.core.blender_process import blender_command, blender_env, find_blender
-    from datagen.core.paths import DATA_DIR_ENV, REPO_ROOT
-    from datagen.dataset.generate import ENTRY
-
-    out = Path(out).expanduser().resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    fd, cfg_name = tempfile.mkstemp(prefix="posesynth_dataset_", suffix=".toml")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(config_toml(cfg))
-    args = ["--config", cfg_name, "--out", str(out), "--num", str(int(num)), "--seed", str(int(seed)),
-            "--shard", "0/1"]
-    command = blender_command(ENTRY, args, blender=blender or find_blender())
-    env = blender_env()
-    env.pop("PYTHONHOME", None)
-    if data_dir:
-        env[DATA_DIR_ENV] = str(data_dir)
-    fd, log_name = tempfile.mkstemp(prefix="posesynth_dataset_", suffix=".log")
-    log = Path(log_name)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        proc = subprocess.Popen(command, env=env, cwd=str(REPO_ROOT), stdout=fh, stderr=subprocess.STDOUT)
-    return DatasetJob(out=out, num=int(num), command=command, config=Path(cfg_name), log=log, process=proc)
-
-
 #: Running dataset jobs by id (the modal operator polls them; operators cannot hold Python objects).
 JOBS: dict[int, DatasetJob] = {}
 
@@ -414,22 +211,14 @@ def this_blender() -> str | None:
     path = bpy.app.binary_path
     return path if path and Path(path).is_file() else None
 
-
 __all__ = [
     "JOBS",
-    "DatasetJob",
     "camera_pose_for_body",
-    "dataset_config",
     "default_estimate_path",
     "default_preview_path",
-    "known_camera_of",
-    "pipeline_checkout",
-    "random_camera_model",
     "render_preview",
     "retarget_mocap",
     "setup_camera",
-    "start_dataset_job",
     "this_blender",
-    "ui_camera_model",
     "write_png",
 ]

@@ -38,7 +38,6 @@ import json
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,87 +49,12 @@ from datagen.blender import compat
 from datagen.core.cameras import CameraModel, Pinhole, from_dict
 from datagen.core.geometry import CV_TO_BLENDER_CAMERA, blender_camera_matrix_world
 from datagen.dataset import estimate_file
+from datagen.dataset.estimate_layout import DEFAULT_WORLD_TO_CAMERA, MIN_BONE_LENGTH, BoneSpec, bone_layout
 
-#: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
-#: optical axis = world +Y, image right = world +X, image down = world -Z.
-DEFAULT_WORLD_TO_CAMERA = np.array([[1.0, 0.0, 0.0, 0.0],
-                                    [0.0, 0.0, -1.0, 0.0],
-                                    [0.0, 1.0, 0.0, 0.0],
-                                    [0.0, 0.0, 0.0, 1.0]])
-#: Length (metres) of a root joint's bone when it has no child to size it from (else half the
-#: first child bone, clamped to [0.05, 0.15] m).
-ROOT_BONE_LENGTH = 0.1
-#: Shortest bone (metres; Blender deletes bones under 1e-6 m): a joint nearer to its parent gets a
-#: bone of this length that ends at it.
-MIN_BONE_LENGTH = 1e-5
 #: Custom property holding a camera's exact model (JSON spec dict).
 CAMERA_PROP = "posesynth_camera"
 #: Custom property holding the imported estimate (JSON, contract fields and parents).
 ESTIMATE_PROP = "posesynth_estimate"
-
-
-# =========================================================================== bone layout (numpy)
-
-
-@dataclass(frozen=True)
-class BoneSpec:
-    """One bone of an estimate armature (armature space = Blender camera frame, metres)."""
-
-    name: str
-    head: tuple[float, float, float]
-    tail: tuple[float, float, float]
-    parent: str | None
-    connect: bool
-    roll_towards: tuple[float, float, float]
-
-
-def _unit(v: np.ndarray) -> np.ndarray | None:
-    n = float(np.linalg.norm(v))
-    return None if n < 1e-12 else v / n
-
-
-def bone_layout(names: Sequence[str], joints: np.ndarray, parents: Sequence[int],
-                min_bone_length: float = MIN_BONE_LENGTH) -> list[BoneSpec]:
-    """Bones (parents first) for joints (J, 3) in the Blender camera frame; see the module docstring."""
-    joints = np.asarray(joints, dtype=np.float64)
-    up = np.array([0.0, 1.0, 0.0])  # image up in the Blender camera frame
-    children: dict[int, list[int]] = {j: [] for j in range(len(names))}
-    for j, p in enumerate(parents):
-        if p >= 0:
-            children[p].append(j)
-    order: list[int] = []
-
-    def visit(j: int) -> None:
-        order.append(j)
-        for c in children[j]:
-            visit(c)
-
-    for j, p in enumerate(parents):
-        if p < 0:
-            visit(j)
-    out = []
-    for j in order:
-        p = parents[j]
-        tail = joints[j]
-        if p >= 0:
-            head, connect = joints[p], True
-            if np.linalg.norm(tail - head) < min_bone_length:  # coincident joints: a tiny bone below the joint
-                head, connect = tail - min_bone_length * up, False
-        else:
-            d, length = None, ROOT_BONE_LENGTH
-            for c in children[j]:
-                d = _unit(joints[c] - tail)
-                if d is not None:
-                    length = float(np.clip(0.5 * np.linalg.norm(joints[c] - tail), 0.05, 0.15))
-                    break
-            head, connect = tail - length * (d if d is not None else up), False
-        axis = _unit(tail - head)
-        towards = _unit(-(head + tail) / 2.0)  # from the bone to the camera centre
-        if towards is None or axis is None or abs(float(np.dot(towards, axis))) > 0.999:
-            towards = np.array([0.0, 0.0, 1.0]) if axis is None or abs(axis[2]) < 0.9 else up
-        out.append(BoneSpec(names[j], tuple(map(float, head)), tuple(map(float, tail)),
-                            names[p] if p >= 0 else None, connect, tuple(map(float, towards))))
-    return out
 
 
 # =========================================================================== estimate import
@@ -308,20 +232,11 @@ def armature_joints(arm_obj: bpy.types.Object, world: bool = True) -> tuple[list
     M = np.array(arm_obj.matrix_world)
     return names, tails @ M[:3, :3].T + M[:3, 3]
 
-
-# =========================================================================== add-on actions
-# Called by the add-on's operators (addon/operators.py); candidates to move into a module of
-# their own (e.g. datagen/blender/actions.py), see docs/addon.md.
-
-
 __all__ = [
     "CAMERA_PROP",
-    "DEFAULT_WORLD_TO_CAMERA",
     "ESTIMATE_PROP",
-    "BoneSpec",
     "apply_camera_model",
     "armature_joints",
-    "bone_layout",
     "camera_model_of",
     "import_estimate",
 ]

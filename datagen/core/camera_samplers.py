@@ -9,7 +9,9 @@ import numpy as np
 
 from datagen.core.cameras import (
     MAX_FISHEYE_FOV_DEG,
+    CameraModel,
     CameraModelError,
+    Equidistant,
     KannalaBrandt,
     Pinhole,
     check_monotonic,
@@ -107,3 +109,36 @@ class PinholeSampler:
         f = (self.width / 2) / math.tan(hfov / 2)
         return Pinhole(fx=f, fy=f, cx=(self.width - 1) / 2, cy=(self.height - 1) / 2, width=self.width,
                        height=self.height)
+
+
+def ui_camera_model(model: str, width: int, height: int, focal_px: float = 0.0, fov_deg: float = 190.0,
+                    k1: float = 0.0, k2: float = 0.0) -> CameraModel:
+    """A camera model from the panel's settings.
+
+    ``model`` "PINHOLE" or "FISHEYE"; ``focal_px`` pixels (0: automatic — a 50 degree horizontal
+    field of view for a pinhole, the equidistant focal length of ``fov_deg`` for a fisheye);
+    principal point at the image centre; fisheye: Kannala-Brandt with k1, k2 (k3 = k4 = 0) and
+    field of view ``fov_deg`` (degrees). Raises CameraModelError for invalid values.
+    """
+    from datagen.core.cameras import equidistant_focal
+
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    if model.upper() == "PINHOLE":
+        f = focal_px or (width / 2.0) / math.tan(math.radians(50.0) / 2.0)
+        return Pinhole(fx=f, fy=f, cx=cx, cy=cy, width=width, height=height)
+    if model.upper() != "FISHEYE":
+        raise ValueError(f"camera model {model!r}: expected PINHOLE or FISHEYE")
+    f = focal_px or equidistant_focal(width, fov_deg)
+    if k1 == 0.0 and k2 == 0.0:
+        return Equidistant(fx=f, fy=f, cx=cx, cy=cy, width=width, height=height, fov_deg=fov_deg)
+    return KannalaBrandt(fx=f, fy=f, cx=cx, cy=cy, k=(k1, k2), width=width, height=height, fov_deg=fov_deg)
+
+
+def random_camera_model(model: str, width: int, height: int, seed: int, fov_deg: float = 190.0) -> CameraModel:
+    """A random camera like the dataset presets draw (PinholeSampler / paper-B FisheyeSampler)."""
+    from datagen.core.camera_samplers import FisheyeSampler, PinholeSampler
+
+    rng = np.random.default_rng(seed)
+    if model.upper() == "PINHOLE":
+        return PinholeSampler(width, height).sample(rng)
+    return FisheyeSampler(width, height, fov_deg).sample(rng)

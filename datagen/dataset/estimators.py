@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -118,10 +119,34 @@ def run_estimator(python: str | None, estimator: str, image: str | Path, out: st
         raise EstimatorError(f"estimator {estimator} wrote no estimate file {out}")
     return read_estimate(out)
 
+
+def camera_file_of(image: str | Path) -> Path:
+    """The camera file written next to a PoseSynth render (``NAME.camera.json``)."""
+    image = Path(image)
+    return image.with_name(image.stem + ".camera.json")
+
+
+def pipeline_checkout() -> Path | None:
+    """The PoseSynth checkout this ``datagen`` runs from when it holds the estimators (``pipeline/``),
+    to be put on the estimator Python's path; None for an installed add-on (its copy has no pipeline)."""
+    from datagen.core.paths import REPO_ROOT
+
+    return REPO_ROOT if (REPO_ROOT / "pipeline" / "__init__.py").is_file() else None
+
+
+def known_camera_of(image: str | Path) -> dict[str, Any] | None:
+    """The camera spec written next to a PoseSynth render (:func:`render_preview`), or None."""
+    path = camera_file_of(image)
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8"))
+
 __all__ = [
     "ESTIMATORS",
     "EstimatorError",
     "check_estimator",
     "estimator_command",
+    "known_camera_of",
+    "pipeline_checkout",
     "run_estimator",
 ]

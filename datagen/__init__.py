@@ -25,6 +25,7 @@ _os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
 ENTRY_ALIASES = {
     "datagen.coco": "datagen.cli.coco",
     "datagen.contact_sheet": "datagen.cli.contact_sheet",
+    "datagen.data": "datagen.cli.data",
     "datagen.demo": "demo.__main__",
 }
 

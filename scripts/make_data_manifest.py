@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
-"""Build ``datagen/data/manifest.json`` from the data directory's ``SOURCES.md``.
+"""Build ``datagen/core/data/manifest.json`` from the data directory's ``SOURCES.md``.
 
 Usage::
 
-    python scripts/make_data_manifest.py [SOURCES.md] [--out datagen/data/manifest.json] [--check]
+    python scripts/make_data_manifest.py [SOURCES.md] [--out datagen/core/data/manifest.json] [--check]
 
 Every Markdown table of SOURCES.md whose header has the columns ``file``, ``size``,
 ``source repo``, ``source path``, ``commit``, ``sha256`` and ``licence`` contributes one
@@ -28,7 +28,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from datagen.data.manifest import (  # noqa: E402
+from datagen.core.data.manifest import (  # noqa: E402
     MANIFEST_PATH,
     URL_TEMPLATE,
     Entry,

@@ -25,9 +25,9 @@ from urllib.parse import unquote, urlsplit
 import pytest
 
 from datagen.core import paths
-from datagen.data import Entry, ManifestError, fetch, load_manifest, verify
-from datagen.data.fetch import resolve_dest, resolve_mirror
-from datagen.data.manifest import MANIFEST_PATH, PARTIAL_DIR, as_manifest, dumps_manifest, parse_only, select
+from datagen.core.data import Entry, ManifestError, fetch, load_manifest, verify
+from datagen.core.data.fetch import resolve_dest, resolve_mirror
+from datagen.core.data.manifest import MANIFEST_PATH, PARTIAL_DIR, as_manifest, dumps_manifest, parse_only, select
 from tests.script_loading import load_script
 
 DATA = paths.data_dir()

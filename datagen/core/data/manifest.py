@@ -1,6 +1,6 @@
 """The data-set manifest: one entry per file of the data directory, pinned by commit and checksum.
 
-``datagen/data/manifest.json`` is generated from the data directory's ``SOURCES.md`` by
+``datagen/core/data/manifest.json`` is generated from the data directory's ``SOURCES.md`` by
 ``scripts/make_data_manifest.py`` and committed. Each entry names the file (``path``, relative
 to the data directory), its ``group`` (the first path component: ``mocap``, ``bodies``, ...),
 ``size`` in bytes, ``sha256_16`` (the first 16 hex digits of its sha256), and where it comes
@@ -149,7 +149,7 @@ def parse_manifest(raw: object, where: str = "manifest") -> Manifest:
 
 
 def load_manifest(path: str | Path | None = None) -> Manifest:
-    """Read and validate a manifest file (default: the committed ``datagen/data/manifest.json``)."""
+    """Read and validate a manifest file (default: the committed ``datagen/core/data/manifest.json``)."""
     path = Path(path) if path is not None else MANIFEST_PATH
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))

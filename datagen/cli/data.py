@@ -15,9 +15,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from datagen.core.paths import DATA_DIR_ENV, FETCH_COMMAND, data_dir, data_dir_origin
-from datagen.data.fetch import MIRROR_ENV, fetch, resolve_dest, resolve_mirror
-from datagen.data.manifest import (
+from datagen.core.data.fetch import MIRROR_ENV, fetch, resolve_dest, resolve_mirror
+from datagen.core.data.manifest import (
     MANIFEST_PATH,
     Entry,
     Manifest,
@@ -27,7 +26,8 @@ from datagen.data.manifest import (
     select,
     verify,
 )
-from datagen.data.progress import MIB
+from datagen.core.data.progress import MIB
+from datagen.core.paths import DATA_DIR_ENV, FETCH_COMMAND, data_dir, data_dir_origin
 
 ORIGINS = {
     "env": f"${DATA_DIR_ENV}",

@@ -5,8 +5,8 @@ is not shipped with the code: ``manifest.json`` pins every file to a GitHub comm
 sha256 prefix, and :func:`fetch` downloads it (resumable, checked, atomic). stdlib only.
 """
 
-from datagen.data.fetch import Failure, FetchReport, fetch
-from datagen.data.manifest import (
+from datagen.core.data.fetch import Failure, FetchReport, fetch
+from datagen.core.data.manifest import (
     MANIFEST_PATH,
     URL_TEMPLATE,
     Entry,

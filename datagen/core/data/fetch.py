@@ -24,9 +24,9 @@ from urllib.error import HTTPError, URLError
 from urllib.parse import urlsplit
 from urllib.request import Request, build_opener
 
+from datagen.core.data.manifest import PARTIAL_DIR, Entry, Manifest, as_manifest, check_file, select, sha256_16
+from datagen.core.data.progress import Progress
 from datagen.core.paths import DATA_DIR_ENV, xdg_data_dir
-from datagen.data.manifest import PARTIAL_DIR, Entry, Manifest, as_manifest, check_file, select, sha256_16
-from datagen.data.progress import Progress
 
 #: Environment variable naming a mirror (``URL/<path>`` is fetched instead of the GitHub URL).
 MIRROR_ENV = "POSESYNTH_DATA_MIRROR"
@@ -290,7 +290,7 @@ def fetch(source: Manifest | Sequence[Entry] | str | Path | None = None, dest: s
 
     Args:
         source: a :class:`Manifest`, a list of entries, a manifest.json path, or None for the
-            committed ``datagen/data/manifest.json``.
+            committed ``datagen/core/data/manifest.json``.
         dest: destination folder (default :func:`resolve_dest`: ``$POSESYNTH_DATA_DIR`` or the
             XDG data directory).
         only: groups (``mocap``, ``bodies``, ...) or path prefixes to fetch; all if empty.

@@ -9,7 +9,7 @@ Writes ``DIR/<kind>.blend`` for each kind: an empty scene (factory settings, no
 objects) holding what :func:`datagen.blender.bodies.build_body` makes (the
 armature and its skinned meshes, frames as documented in ``docs/bodies.md``).
 The asset files are read from ``--data-dir`` (default
-:func:`datagen.paths.data_dir`: ``$POSESYNTH_DATA_DIR`` or ``../shared/data``)
+:func:`datagen.core.paths.data_dir`: ``$POSESYNTH_DATA_DIR`` or ``../shared/data``)
 and are never copied; no .blend is committed: bodies are built with this script
 at set-up time or when needed.
 

@@ -101,7 +101,7 @@ def run_estimates(out: Path, python: str, checkpoints: dict[str, Path | None], p
     """Run estimator A on the external pinhole renders (with the label's camera) and on ``photo`` (no camera),
     estimator B on the egocentric fisheye renders (no camera: it predicts the lens); compare with the labels.
 
-    Each estimator runs as ``python -m pipeline estimate ...`` (:func:`datagen.estimate_file.run_estimator`);
+    Each estimator runs as ``python -m pipeline estimate ...`` (:func:`datagen.dataset.estimators.run_estimator`);
     estimates go to ``out/estimates``. A missing checkpoint or estimator is a warning and skips that step.
     """
     from datagen.core.paths import REPO_ROOT

@@ -2,10 +2,10 @@
 
 :func:`make_synthetic_dataset` poses the canonical skeleton from real CMU clips
 (``datagen.mocap``), places random cameras (external pinhole, external and head-mounted
-Kannala-Brandt fisheye from :class:`datagen.cameras.FisheyeSampler`), "renders" the body as
+Kannala-Brandt fisheye from :class:`datagen.core.camera_samplers.FisheyeSampler`), "renders" the body as
 sphere-swept capsules along the canonical bones with a painter's algorithm (cv2 filled
-circles, far to near), and writes each sample through :func:`datagen.dataset_io.write_sample`
-with the label of :func:`datagen.labels.make_label`. Image, mask and depth come from the same
+circles, far to near), and writes each sample through :func:`datagen.dataset.writer.write_sample`
+with the label of :func:`datagen.dataset.labels.make_label`. Image, mask and depth come from the same
 circles, so they agree with each other and with the labels: each disc carries the part id of
 its bone (mask = 1 + index into ``body_model.PART_NAMES``), the camera z of the sphere's point
 nearest to the camera (an approximation of the capsule's surface, metres) and the distance of

@@ -1,6 +1,6 @@
 """Asset bodies (MakeHuman, Quaternius) and bone maps.
 
-bpy-free: the asset parsing (datagen.bodies_assets), the MakeHuman coordinate
+bpy-free: the asset parsing (datagen.bodies.makehuman), the MakeHuman coordinate
 convention, bone-map validation. bpy (``-m bpy``, both wheels): the bodies built
 in Blender, measured by tests/blender_scripts/bodies_check.py, which the
 Blender-binary tests (3.4) run too.

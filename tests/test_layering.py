@@ -163,7 +163,7 @@ class Graph:
         ``pkg.x`` (``y`` not a submodule) is ``pkg.x -> pkg``. Both count, nothing is excluded:
         the usual re-export pattern (an ``__init__`` importing its submodules) is a cycle only
         when such a submodule also takes a name from that ``__init__``, which no module here does
-        (``datagen.dataset_io`` takes ``__version__`` from ``datagen``, whose ``__init__``
+        (``datagen.dataset.reader`` takes ``__version__`` from ``datagen``, whose ``__init__``
         imports no submodule). A submodule that needs a re-exported name imports it from the
         submodule that defines it.
         """

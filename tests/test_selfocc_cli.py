@@ -9,7 +9,7 @@ Oracles used:
   joint on its ray), so projecting ``joints_3d_cam`` with the estimate's camera gives ``joints_2d``
   back; and the 3D pose of a projected held-out CMU pose is checked against that pose;
 * the assumed camera's horizontal field of view, recomputed from fx and the image width, is 55 deg;
-* the view azimuth of a rendered sample is checked against :func:`datagen.rigs.external_camera`
+* the view azimuth of a rendered sample is checked against :func:`datagen.dataset.rigs.external_camera`
   (the rig that places the cameras), at random elevations and rolls.
 """
 

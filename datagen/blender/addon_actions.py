@@ -67,7 +67,7 @@ def camera_pose_for_body(arm_obj: bpy.types.Object | None, egocentric: bool, dis
 
     External: ``distance_m`` from the pelvis, ``elevation_deg`` up, facing the body (without a body:
     from (0, -distance, 1) looking at (0, 0, 1)). Egocentric: 0.2 m ahead of and 0.1 m above the
-    head joint, pitched ``pitch_deg`` down (``datagen.rigs.egocentric_camera``); needs a body.
+    head joint, pitched ``pitch_deg`` down (``datagen.dataset.rigs.egocentric_camera``); needs a body.
     """
     from datagen.core.geometry import look_at_world_to_camera
     from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera

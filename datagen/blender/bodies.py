@@ -1,10 +1,10 @@
 """Asset bodies in Blender: MakeHuman and Quaternius, built reproducibly from the CC0 files in the data directory.
 
-The asset files are read from the data directory (:func:`datagen.paths.data_dir`,
+The asset files are read from the data directory (:func:`datagen.core.paths.data_dir`,
 ``$POSESYNTH_DATA_DIR``) and never copied into the project; bodies are built at
 set-up time or when needed (``blend_templates/build_bodies.py`` saves them as
 ``.blend`` files). Parsing and every computation that needs no Blender live in
-the bpy-free :mod:`datagen.bodies_assets`; this module hands the results to
+the bpy-free :mod:`datagen.bodies.makehuman`; this module hands the results to
 Blender with the data API. The operators used are ``object.mode_set`` (edit bones
 can only be made in edit mode; :func:`datagen.blender.context.edit_mode` makes it
 work in background mode whatever the active object or selection) and, for
@@ -106,7 +106,7 @@ def build_body(kind: str, data_dir: str | Path | None = None, name: str | None =
     """Build a body of ``kind`` (``"mannequin"``, ``"makehuman"``, ``"quaternius"``) in the current scene.
 
     ``data_dir`` is the data directory with the asset files (default
-    :func:`datagen.paths.data_dir`; the mannequin needs none), ``name`` the
+    :func:`datagen.core.paths.data_dir`; the mannequin needs none), ``name`` the
     armature object's name (default per kind), ``collection`` where the objects
     are linked (default: the scene's master collection). Extra keyword arguments
     go to the kind's builder. Returns the armature object.
@@ -268,9 +268,9 @@ def build_makehuman(data_dir: str | Path | None = None, name: str = "MakeHuman",
     Body vertices only (13380; helper geometry and joint cubes dropped), rest
     in the base mesh's A-pose, 31 bones named as in ``rig.cmu_mb.json`` placed at
     the joint-cube centroids with the rig's rolls. Frames as in the module
-    docstring. Raises :class:`datagen.bodies_assets.MissingAssetError` naming a
+    docstring. Raises :class:`datagen.bodies.assets.MissingAssetError` naming a
     missing file and the data directory, and
-    :class:`datagen.bodies_assets.BodyAssetError` when the rig and the weights
+    :class:`datagen.bodies.assets.BodyAssetError` when the rig and the weights
     disagree (the bones are listed).
     """
     body = ba.load_makehuman(data_dir)

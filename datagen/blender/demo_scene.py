@@ -3,7 +3,7 @@
     path = build_demo_blend(out, records, clip, warn, names)   # -> out/demo.blend
 
 Kept here, not in :mod:`datagen.demo`, because it imports ``bpy``; the demo calls it through
-:func:`datagen.demo.build_blend`.
+:func:`demo.estimates.build_blend`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def build_demo_blend(out: Path, records: Sequence[Any], clip: Path, warn: Callab
     (image as background) and, with ``onto_body``, a body of that kind posed like it; saved atomically
     as ``out/demo.blend``.
 
-    ``records`` are :class:`datagen.demo.EstimateRecord` (their ``armature`` and ``body`` are set to
+    ``records`` are :class:`demo.estimates.EstimateRecord` (their ``armature`` and ``body`` are set to
     the names of the created objects); ``warn`` reports an estimate that could not be retargeted;
     ``estimator_names`` names the objects (estimator key -> display name).
     """

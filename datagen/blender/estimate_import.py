@@ -1,6 +1,6 @@
 """Import estimate files as armatures under a camera.
 
-**Estimate import** (:func:`import_estimate`): an estimate file (:mod:`datagen.estimate_file`)
+**Estimate import** (:func:`import_estimate`): an estimate file (:mod:`datagen.dataset.estimate_file`)
 becomes
 
 * a **camera object** with the estimate's camera (:func:`apply_camera_model`): a pinhole
@@ -165,7 +165,7 @@ def import_estimate(source: str | Path | Mapping[str, Any], scene: bpy.types.Sce
     """Import an estimate (a file path or an estimate dict) as an armature under a new camera.
 
     Args:
-        source: estimate file or dict (validated by :func:`datagen.estimate_file.load`).
+        source: estimate file or dict (validated by :func:`datagen.dataset.estimate_file.load`).
         scene: the scene (default: the context's); the camera becomes its camera with ``configure_render``.
         name: base name of the objects (default ``"<estimator> estimate"``); the camera gets ``" camera"``.
         collection: where to link both objects (default: the scene's master collection).

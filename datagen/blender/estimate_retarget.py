@@ -1,9 +1,9 @@
 """Retarget an imported estimate onto a body template (issue 7 section 3, "onto a body").
 
-An estimate (:mod:`datagen.estimate_file`) holds 3D joints only: 15 HumanEva joints (estimator A),
+An estimate (:mod:`datagen.dataset.estimate_file`) holds 3D joints only: 15 HumanEva joints (estimator A),
 16 xR-EgoPose joints (estimator B) or the 27 canonical ones. :func:`retarget_estimate` poses a body
 (mannequin, MakeHuman, Quaternius: :func:`datagen.blender.bodies.build_body`) so that its skeleton
-follows them, with the project's own retargeting (:func:`datagen.retarget.retarget`, the maths every
+follows them, with the project's own retargeting (:func:`datagen.retarget.transfer.retarget`, the maths every
 mocap clip goes through):
 
 1. **World joints.** The estimate armature's joints (:func:`datagen.blender.estimate_import.armature_joints`:
@@ -32,7 +32,7 @@ mocap clip goes through):
    its children's (and, when those are collinear, grandchildren's) rest offsets onto the posed ones, or
    the minimal swing from its parent's rotation: that gives the twist; the retarget's per-bone swing makes
    every mapped bone point exactly along its estimate segment whatever the twist.
-4. **Retarget and pose.** :func:`datagen.retarget.retarget` with an identity source mapping; the result's
+4. **Retarget and pose.** :func:`datagen.retarget.transfer.retarget` with an identity source mapping; the result's
    first frame is written as the body's pose (quaternion pose-bone rotations, the root bone's location; no
    action, so the scene's frame range and the other animations are left alone). Then the body object is
    translated so that its pelvis is exactly at the estimate's pelvis (the retarget's foot-contact shift

@@ -4,7 +4,7 @@ Built with the data API only (``bpy.data``, ``Mesh.from_pydata``); the one
 operator used is the unavoidable ``object.mode_set`` to create edit bones,
 wrapped so that it works in background mode whatever the active object,
 selection or target collection. Geometry, proportions and skin weights come
-from the bpy-free :mod:`datagen.body_model`; this module only hands them to
+from the bpy-free :mod:`datagen.bodies.body_model`; this module only hands them to
 Blender.
 
 Frames: the armature object sits at the world origin with an identity
@@ -19,9 +19,9 @@ What :func:`build_mannequin` makes:
   ``-Y``; feet, toes and thumbs local Z up);
 * its child mesh object (Armature modifier, parented, identity transform):
   one vertex group per bone (weights of a vertex sum to 1), an ``INT`` point
-  attribute ``part_id`` (:data:`datagen.body_model.PART_IDS`, 1-based, 0 is
+  attribute ``part_id`` (:data:`datagen.bodies.body_model.PART_IDS`, 1-based, 0 is
   free for the background of segmentation masks) and four material slots
-  (:data:`datagen.body_model.MATERIAL_GROUPS`: skin, upper clothing, lower
+  (:data:`datagen.bodies.body_model.MATERIAL_GROUPS`: skin, upper clothing, lower
   clothing, shoes);
 * custom properties on the armature object: ``posesynth_body = "mannequin"``,
   ``posesynth_height`` (m), ``posesynth_seed`` (int; -1 when the proportions
@@ -134,7 +134,7 @@ def build_mannequin(name: str = "Mannequin", height: float = DEFAULT_HEIGHT,
             ``name + "_" + group``.
         height: standing height in metres (1.4 to 2.1, ``ValueError`` otherwise).
         rng: ``None`` for the average body; a ``numpy.random.Generator`` or int seed to vary the proportions
-            (see :func:`datagen.body_model.make_body_model`).
+            (see :func:`datagen.bodies.body_model.make_body_model`).
         collection: where to link both objects (default: the context scene's master collection).
         detail: mesh resolution multiplier (1.0: about 9k vertices).
 
@@ -187,7 +187,7 @@ def apply_appearance(obj: bpy.types.Object, rng: np.random.Generator | int) -> d
         obj: the mannequin's armature object (or its mesh object).
         rng: a ``numpy.random.Generator``, or an int seed (stored as ``posesynth_appearance_seed``; the
             stream is independent of the one the same seed gives the body's proportions). See
-            :func:`datagen.body_model.sample_appearance` for the distributions.
+            :func:`datagen.bodies.appearance.sample_appearance` for the distributions.
 
     Returns:
         ``{group: [r, g, b]}`` linear-RGB base colours per material group, also stored (JSON) as the

@@ -4,7 +4,7 @@ Works on Blender 3.4 (Debian binary), 4.2 and 5.0 (bpy wheels); see docs/renderi
 
 Frames and units (DESIGN.md): world = Blender world (metres, Z up); every camera is
 given as an OpenCV ``world_to_camera`` 4x4 (x right, y down, z forward) and a camera
-model from :mod:`datagen.cameras`; pixels in the OpenCV convention.
+model from :mod:`datagen.core.cameras`; pixels in the OpenCV convention.
 
 What Blender renders natively, and how the rest is made (measured on 3.4.1, 4.2.23
 and 5.0.1, identical on all three):

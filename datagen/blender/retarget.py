@@ -33,7 +33,7 @@ def _ordered_bones(arm: bpy.types.Armature) -> list[bpy.types.Bone]:
 
 
 def read_rig(arm_obj: bpy.types.Object) -> TargetRig:
-    """The rest pose of an armature object as a :class:`~datagen.retarget.TargetRig`."""
+    """The rest pose of an armature object as a :class:`~datagen.retarget.rig.TargetRig`."""
     if arm_obj is None or arm_obj.type != "ARMATURE":
         raise TypeError(f"{getattr(arm_obj, 'name', arm_obj)!r} is not an armature object")
     bones = _ordered_bones(arm_obj.data)

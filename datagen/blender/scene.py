@@ -1,4 +1,4 @@
-"""Build the Blender scene of one dataset sample from its plan (datagen.sampling.plan_sample).
+"""Build the Blender scene of one dataset sample from its plan (datagen.dataset.sampling.plan_sample).
 
 Everything random was drawn in the plan; this module only turns it into Blender data:
 a body (posed at the planned frame of the retargeted clip), its appearance, lights,

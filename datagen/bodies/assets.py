@@ -21,7 +21,7 @@ class MissingAssetError(FileNotFoundError):
 def asset_path(relative: str, data_dir: str | Path | None = None) -> Path:
     """Absolute path of an asset file inside the data directory; :class:`MissingAssetError` if absent.
 
-    ``data_dir`` defaults to :func:`datagen.paths.data_dir` (``$POSESYNTH_DATA_DIR`` or ``../shared/data``).
+    ``data_dir`` defaults to :func:`datagen.core.paths.data_dir` (``$POSESYNTH_DATA_DIR`` or ``../shared/data``).
     """
     root = Path(data_dir).expanduser().resolve() if data_dir is not None else default_data_dir()
     path = root / relative

@@ -1,7 +1,7 @@
 """Body asset files and bone maps, read without Blender (numpy only).
 
 PoseSynth builds two asset bodies from CC0 files in the data directory
-(:func:`datagen.paths.data_dir`); the files are never copied into the project.
+(:func:`datagen.core.paths.data_dir`); the files are never copied into the project.
 This module parses them and does every computation that needs no Blender;
 :mod:`datagen.blender.bodies` hands the results to Blender.
 

@@ -1,4 +1,4 @@
-"""Readers for real camera calibrations -> :mod:`datagen.cameras` models.
+"""Readers for real camera calibrations -> :mod:`datagen.core.cameras` models.
 
 Supported files:
 
@@ -11,7 +11,7 @@ Supported files:
   cv2.fisheye model: intrinsics [fu, fv, pu, pv], distortion_coeffs [k1..k4]) or
   ``radtan``-free pinhole (``distortion_model: none``).
 
-Every reader returns a :class:`~datagen.cameras.KannalaBrandt` (or Pinhole) whose
+Every reader returns a :class:`~datagen.core.cameras.KannalaBrandt` (or Pinhole) whose
 ``fov_deg`` is the angle covered by the image: twice the largest angle to the optical
 axis over the four image corners, capped at the largest angle for which the lens is
 still monotonic (and at 220 degrees).

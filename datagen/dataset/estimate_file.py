@@ -12,7 +12,7 @@ Format (DESIGN.md "Estimate file"), one JSON object::
                                           # pixel), or null
       "joints_3d_cam": [[x, y, z], ...],  # J x 3 metres, OpenCV camera frame of the input image
                                           # (x right, y down, z forward)
-      "camera": {...},                    # a datagen.cameras spec dict with width and height,
+      "camera": {...},                    # a datagen.core.cameras spec dict with width and height,
                                           # optionally "world_to_camera" (4x4 rigid, OpenCV) and "rig"
       "scores": [s, ...],                 # J finite confidences (estimator defined; 1 = sure), or null
       "parents": [-1, 0, ...]             # optional: J parent indices (-1 = root); needed for joint
@@ -207,7 +207,7 @@ def validate_estimate(est: Any, path: str | Path | None = None) -> dict[str, Any
 
 def _validate_camera(cam: Any, path: str | Path | None) -> dict[str, Any]:
     if not isinstance(cam, Mapping):
-        raise EstimateFileError("must be an object (a datagen.cameras spec dict)", path, "camera")
+        raise EstimateFileError("must be an object (a datagen.core.cameras spec dict)", path, "camera")
     cam = dict(cam)
     for key in ("width", "height"):
         v = cam.get(key)
@@ -275,7 +275,7 @@ def joints_3d_cam(est: Mapping[str, Any]) -> np.ndarray:
 
 
 def camera_model(est: Mapping[str, Any]) -> CameraModel:
-    """The estimate's camera as a :class:`datagen.cameras.CameraModel`."""
+    """The estimate's camera as a :class:`datagen.core.cameras.CameraModel`."""
     return from_dict(dict(est["camera"]))
 
 

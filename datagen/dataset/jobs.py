@@ -130,9 +130,9 @@ def start_dataset_job(cfg: Mapping[str, Any], out: str | Path, num: int, seed: i
                       data_dir: str | Path | None = None) -> DatasetJob:
     """Start rendering ``num`` samples of ``cfg`` into ``out`` in a Blender process; return the job.
 
-    ``blender``: the Blender executable (default :func:`datagen.blender_process.find_blender`);
+    ``blender``: the Blender executable (default :func:`datagen.core.blender_process.find_blender`);
     ``data_dir``: the data directory passed as ``$POSESYNTH_DATA_DIR``. The command is
-    ``datagen.generate.worker_command``'s (one shard of one), with this Blender.
+    ``datagen.dataset.generate.worker_command``'s (one shard of one), with this Blender.
     """
     from datagen.core.blender_process import blender_command, blender_env, find_blender
     from datagen.core.paths import DATA_DIR_ENV, REPO_ROOT

@@ -35,7 +35,7 @@ LABEL_FIELDS = ("id", "seed", "image", "depth", "mask", "width", "height", "join
 CAMERA_FIELDS = ("model", "fx", "fy", "cx", "cy", "world_to_camera")
 
 _ID_RE = re.compile(r"^[A-Za-z0-9_-]+$")
-#: Temporary names made by :func:`datagen.atomic.atomic_write`: ``.STEM.RANDOM.tmp.SUFFIX``.
+#: Temporary names made by :func:`datagen.core.files.atomic_write`: ``.STEM.RANDOM.tmp.SUFFIX``.
 _TEMP_RE = re.compile(r"^\..+\.tmp(\.[A-Za-z0-9]+)?$")
 
 
@@ -68,14 +68,14 @@ def sample_files(sample_id: str) -> dict[str, str]:
     """Relative paths (to ``OUT``, POSIX separators) of one sample's files: image, depth, mask, label.
 
     Pass ``{k: v for k in ("image", "depth", "mask")}`` as ``files`` to
-    :func:`datagen.labels.make_label`.
+    :func:`datagen.dataset.labels.make_label`.
     """
     _check_id(sample_id)
     return {key: f"{folder}/{sample_id}{ext}" for key, (folder, ext) in SAMPLE_FILES.items()}
 
 
 def is_temp_file(path: str | Path) -> bool:
-    """True for a temporary file of :func:`datagen.atomic.atomic_write` (``.STEM.RANDOM.tmp.EXT``)."""
+    """True for a temporary file of :func:`datagen.core.files.atomic_write` (``.STEM.RANDOM.tmp.EXT``)."""
     return bool(_TEMP_RE.match(Path(path).name))
 
 

@@ -10,10 +10,10 @@ Layout (DESIGN.md "Dataset on disk"; paths in a label are relative to ``OUT``)::
     OUT/depth/ID_ray.exr   optional, same format: metres from the optical centre along the pixel's
                            ray, 0 where there is no surface (label field ``depth_ray``)
     OUT/masks/ID.png       uint8 single channel: 0 background, else 1 + body part id (manifest part_names)
-    OUT/labels/ID.json     the label (:mod:`datagen.labels`), written last
+    OUT/labels/ID.json     the label (:mod:`datagen.dataset.labels`), written last
 
-``ID`` is :func:`datagen.sampling.sample_id` (8 digits). Every file is written atomically
-(temporary file in the same folder + rename, :mod:`datagen.atomic`) and the label last, so a
+``ID`` is :func:`datagen.dataset.sampling.sample_id` (8 digits). Every file is written atomically
+(temporary file in the same folder + rename, :mod:`datagen.core.files`) and the label last, so a
 sample is *done* exactly when its label exists (resume = skip :func:`existing_ids`); a run
 killed mid-sample leaves no label, and at most a ``.ID.*.tmp.*`` temporary file that
 :func:`remove_temp_files` clears.
@@ -200,7 +200,7 @@ def verify_dataset(out_dir: str | Path, check_files: bool = True) -> list[str]:
     file stem; ids are unique; the files every label names exist (and, with ``check_files``,
     read back with the labelled size: image, depth channel "Z" finite, mask values within the
     manifest's part ids); joint names and camera models agree with the manifest and every camera
-    rebuilds with :func:`datagen.cameras.from_dict`; no temporary files are left; no sample
+    rebuilds with :func:`datagen.core.cameras.from_dict`; no temporary files are left; no sample
     files lack a label; the number of labels matches ``num_samples``. The geometric checks
     (projection, visibility) are the independent checker's (``../shared/tools/check_dataset.py``).
     """

@@ -59,11 +59,11 @@ def write_sample(out_dir: str | Path, sample_id: str, rgb: np.ndarray, depth: np
 
     Args:
         out_dir: the dataset folder ``OUT``.
-        sample_id: the file stem (``datagen.sampling.sample_id(index)``); must equal ``label["id"]``.
+        sample_id: the file stem (``datagen.dataset.sampling.sample_id(index)``); must equal ``label["id"]``.
         rgb: (H, W, 3) uint8 sRGB image, RGB channel order (written as BGR by OpenCV).
         depth: (H, W) float camera z in metres (OpenCV camera frame), 0 where there is no surface.
         mask: (H, W) integer image, 0 background, else 1 + body part id (values 0..255).
-        label: the label dict (:func:`datagen.labels.make_label`); its ``image``/``depth``/``mask``
+        label: the label dict (:func:`datagen.dataset.labels.make_label`); its ``image``/``depth``/``mask``
             must be :func:`sample_files` of ``sample_id`` and its ``width``/``height`` the image size.
         ray_distance: optional (H, W) float ray distance in metres, stored in ``depth/ID_ray.exr``.
 

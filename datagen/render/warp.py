@@ -108,7 +108,7 @@ class EquidistantRender:
         return self.fov / 2.0
 
     def camera(self) -> Equidistant:
-        """This render as a :class:`datagen.cameras.Equidistant` model (fields up to 220 degrees)."""
+        """This render as a :class:`datagen.core.cameras.Equidistant` model (fields up to 220 degrees)."""
         f, c = self.focal, self.centre
         return Equidistant(fx=f, fy=f, cx=c, cy=c, width=self.size, height=self.size, fov_deg=self.fov_deg)
 

@@ -127,7 +127,7 @@ class BoneMap:
     @classmethod
     def load(cls, name_or_path: str | Path) -> BoneMap:
         """Load ``datagen/bone_maps/NAME.json`` or a JSON file path, validated by
-        :func:`datagen.bodies_assets.load_bone_map` (which lists every problem of the file)."""
+        :func:`datagen.bodies.bone_map.load_bone_map` (which lists every problem of the file)."""
         from datagen.bodies.bone_map import BoneMapError, load_bone_map
 
         try:

@@ -1,6 +1,6 @@
 """The PoseSynth data set: manifest, download (``python -m datagen.data fetch``) and checks.
 
-The data directory (mocap, bodies, photos, fisheye calibrations; see :mod:`datagen.paths`)
+The data directory (mocap, bodies, photos, fisheye calibrations; see :mod:`datagen.core.paths`)
 is not shipped with the code: ``manifest.json`` pins every file to a GitHub commit and a
 sha256 prefix, and :func:`fetch` downloads it (resumable, checked, atomic). stdlib only.
 """

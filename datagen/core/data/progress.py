@@ -1,4 +1,4 @@
-"""Progress reporting for :func:`datagen.data.fetch`: a tqdm bar on a terminal, plain lines otherwise."""
+"""Progress reporting for :func:`datagen.core.data.fetch`: a tqdm bar on a terminal, plain lines otherwise."""
 
 from __future__ import annotations
 

@@ -26,6 +26,7 @@ from datagen.core.files import atomic_write
 from datagen.dataset.layout import DatasetError, label_path, relative_to_root
 from datagen.dataset.reader import existing_ids, read_image, read_label, read_mask
 from datagen.mocap import canonical_joints, canonical_parents
+from datagen.render.draw import draw_skeleton, parents_by_name
 
 #: Caption lines under each image.
 CAPTION_LINES = 3
@@ -65,18 +66,6 @@ def caption(label: dict[str, Any]) -> list[str]:
     return [line1, line2, line3]
 
 
-def _bones(joint_names: Sequence[str]) -> list[tuple[int, int]]:
-    """(parent, child) index pairs in a label's joint list, from the canonical parents by name."""
-    canon = canonical_joints()
-    parents = canonical_parents()
-    idx = {n: i for i, n in enumerate(joint_names)}
-    out = []
-    for j, p in enumerate(parents):
-        if p >= 0 and canon[j] in idx and canon[p] in idx:
-            out.append((idx[canon[p]], idx[canon[j]]))
-    return out
-
-
 def draw_tile(label: dict[str, Any], rgb: np.ndarray, mask: np.ndarray | None, tile_w: int,
               tile_h: int) -> np.ndarray:
     """One tile (BGR uint8, ``tile_h + caption_height(tile_w)`` x ``tile_w``) for a sample."""
@@ -92,23 +81,12 @@ def draw_tile(label: dict[str, Any], rgb: np.ndarray, mask: np.ndarray | None, t
         m = cv2.resize((mask > 0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
         contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(img, contours, -1, _OUTLINE_BGR, 1, cv2.LINE_AA)
-    shift = 4
-    one = 1 << shift
-
-    def fixed(uv: Sequence[float]) -> tuple[int, int]:
-        return (round(((uv[0] + 0.5) * s - 0.5) * one), round(((uv[1] + 0.5) * s - 0.5) * one))
-
-    uv = label["joints_2d"]
-    vis = label["visibility"]
-    radius = max(2.0, tile_w / 90)
-    for a, b in _bones(label["joint_names"]):
-        if vis[a] > 0 and vis[b] > 0:
-            cv2.line(img, fixed(uv[a]), fixed(uv[b]), _BONE_BGR, 1, cv2.LINE_AA, shift)
-    for j, v in enumerate(vis):
-        if v == 2:
-            cv2.circle(img, fixed(uv[j]), round(radius * one), _VISIBLE_BGR, -1, cv2.LINE_AA, shift)
-        elif v == 1:
-            cv2.circle(img, fixed(uv[j]), round(radius * one), _OCCLUDED_BGR, 1, cv2.LINE_AA, shift)
+    names = label["joint_names"]
+    vis = np.asarray(label["visibility"])
+    uv = (np.asarray(label["joints_2d"], dtype=np.float64) + 0.5) * s - 0.5
+    draw_skeleton(img, uv, vis > 0, names, parents_by_name(names, canonical_joints(), canonical_parents()),
+                  colour=_BONE_BGR, thickness=1, radius=max(2.0, tile_w / 90),
+                  joint_colours=[_VISIBLE_BGR if v == 2 else _OCCLUDED_BGR for v in vis], hollow=vis == 1)
     tile[y0:y0 + h, x0:x0 + w] = img
     scale = _font_scale(tile_w)
     (_, th), base = cv2.getTextSize("Ag", _FONT, scale, 1)

@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import cv2
 import numpy as np
 
 from datagen import mocap
+from datagen.render.draw import draw_skeleton, parents_by_name
 from datagen.retarget.transfer import Retargeted
-
-
-def _draw(canvas: np.ndarray, P: np.ndarray, parents: list[int], colour: tuple[int, int, int],
-          to_px: Any) -> None:
-    uv = to_px(P)
-    for j, p in enumerate(parents):
-        if p >= 0:
-            cv2.line(canvas, tuple(uv[p]), tuple(uv[j]), colour, 2, cv2.LINE_AA, 4)
-    for j in range(len(P)):
-        cv2.circle(canvas, tuple(uv[j]), 2 << 4, colour, -1, cv2.LINE_AA, 4)
 
 
 def contact_sheet(result: Retargeted, frames: int = 6, tile: int = 220, title: str = "source") -> np.ndarray:
@@ -27,10 +16,8 @@ def contact_sheet(result: Retargeted, frames: int = 6, tile: int = 220, title: s
     tgt_names, tgt = result.target_canonical()
     parents_all = mocap.canonical_parents()
     canon = mocap.canonical_joints()
-    sp = [src_names.index(canon[p]) if p >= 0 and canon[p] in src_names else -1
-          for p in (parents_all[canon.index(n)] for n in src_names)]
-    tp = [tgt_names.index(canon[p]) if p >= 0 and canon[p] in tgt_names else -1
-          for p in (parents_all[canon.index(n)] for n in tgt_names)]
+    sp = parents_by_name(src_names, canon, parents_all)
+    tp = parents_by_name(tgt_names, canon, parents_all)
     picks = np.linspace(0, result.num_frames - 1, frames).round().astype(int)
     rows = []
     for axis, label in ((0, "front (x-z)"), (1, "side (y-z)")):
@@ -45,10 +32,12 @@ def contact_sheet(result: Retargeted, frames: int = 6, tile: int = 220, title: s
                       axis: int = axis) -> np.ndarray:
                 x = (P[:, axis] - centre[axis]) / span * tile + tile / 2
                 y = (centre[2] - P[:, 2]) / span * tile + tile / 2
-                return np.round(np.stack([x, y], 1) * 16).astype(np.int64)
+                return np.stack([x, y], 1)
 
-            _draw(canvas, src[f], sp, (40, 140, 255), to_px)
-            _draw(canvas, tgt[f], tp, (200, 90, 20), to_px)
+            for P, names, parents, colour in ((src[f], src_names, sp, (40, 140, 255)),
+                                              (tgt[f], tgt_names, tp, (200, 90, 20))):
+                draw_skeleton(canvas, to_px(P), np.ones(len(P), bool), names, parents, colour=colour,
+                              thickness=2, radius=2.0)
             cv2.putText(canvas, f"frame {f} {label}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (30, 30, 30), 1,
                         cv2.LINE_AA)
             tiles.append(canvas)

@@ -20,6 +20,7 @@ from mathutils import Matrix
 
 from datagen.blender import compat
 from datagen.blender.estimate_import import apply_camera_model, camera_model_of
+from datagen.bodies.bone_map import bone_map_name
 from datagen.core.cameras import CameraModel, Pinhole
 from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
 
@@ -53,7 +54,7 @@ def body_joints(arm_obj: bpy.types.Object) -> tuple[list[str], np.ndarray]:
     from datagen.blender.retarget import read_rig
     from datagen.retarget.rig import BoneMap
 
-    bone_map = BoneMap.load(str(arm_obj.get("posesynth_bone_map") or arm_obj.get("posesynth_body")))
+    bone_map = BoneMap.load(str(bone_map_name(arm_obj)))
     rig = read_rig(arm_obj)
     mw = np.array(arm_obj.matrix_world)
     heads = np.array([mw[:3, :3] @ np.array(arm_obj.pose.bones[n].head) + mw[:3, 3] for n in rig.bone_names])
@@ -110,7 +111,7 @@ def setup_camera(scene: bpy.types.Scene, model: CameraModel, egocentric: bool = 
     if egocentric and body is not None:
         from datagen.retarget.rig import BoneMap
 
-        bone_map = BoneMap.load(str(body.get("posesynth_bone_map") or body.get("posesynth_body")))
+        bone_map = BoneMap.load(str(bone_map_name(body)))
         head_bone = next(b for b, (h, _) in bone_map.bones.items() if h == "head")
         camera.parent = body
         camera.parent_type = "BONE"

@@ -48,13 +48,8 @@ from mathutils import Matrix, Vector
 from datagen.blender.context import edit_mode
 from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import BodyAssetError, asset_path
-from datagen.bodies.bone_map import BONE_MAP_DIR, BoneMap, load_bone_map
+from datagen.bodies.bone_map import BODY_PROP, BONE_MAP_DIR, BONE_MAP_PROP, BoneMap, load_bone_map
 from datagen.bodies.gltf import QUATERNIUS_FILE, read_gltf_skeleton
-
-#: Custom property with the body kind.
-BODY_PROP = "posesynth_body"
-#: Custom property with the bone-map name.
-BONE_MAP_PROP = "posesynth_bone_map"
 
 #: Bone maps of the asset bodies.
 MAKEHUMAN_BONE_MAP = "makehuman_cmu_mb"

@@ -14,6 +14,7 @@ import numpy as np
 
 from datagen import mocap
 from datagen.blender import compat
+from datagen.bodies.bone_map import bone_map_name
 from datagen.retarget.rig import BoneMap, TargetRig
 from datagen.retarget.transfer import Retargeted, retarget
 
@@ -122,7 +123,7 @@ def retarget_onto(arm_obj: bpy.types.Object, motion: mocap.Motion | str | Path, 
     if not isinstance(motion, mocap.Motion):
         motion = mocap.load(motion)
     if bone_map is None:
-        bone_map = arm_obj.get("posesynth_bone_map") or arm_obj.get("posesynth_body")
+        bone_map = bone_map_name(arm_obj)
         if not bone_map:
             raise ValueError(f"{arm_obj.name}: no bone map given and no posesynth_bone_map property")
     if not isinstance(bone_map, BoneMap):

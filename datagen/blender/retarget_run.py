@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from datagen import mocap
+from datagen.bodies.bone_map import BONE_MAP_PROP
 from datagen.retarget.quality import quality
 from datagen.retarget.transfer import Retargeted
 
@@ -20,7 +21,7 @@ def build_body(kind: str) -> Any:
         from datagen.blender.mannequin import build_mannequin
 
         arm = build_mannequin()
-        arm["posesynth_bone_map"] = "mannequin"
+        arm[BONE_MAP_PROP] = "mannequin"
         return arm
     from datagen.blender import bodies  # the asset-file bodies
 

@@ -20,6 +20,7 @@ import numpy as np
 from datagen import mocap
 from datagen.blender import compat
 from datagen.blender.retarget import read_rig
+from datagen.bodies.bone_map import BONE_MAP_PROP
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
 from datagen.retarget.rig import BoneMap
@@ -67,7 +68,7 @@ def _build_body(body: dict[str, Any]) -> bpy.types.Object:
         from datagen.blender.mannequin import build_mannequin
 
         arm = build_mannequin(height=float(body["height_m"]), rng=int(body["seed"]))
-        arm["posesynth_bone_map"] = "mannequin"
+        arm[BONE_MAP_PROP] = "mannequin"
         return arm
     from mathutils import Matrix
 
@@ -285,7 +286,7 @@ def build_sample_scene(plan: dict[str, Any]) -> SampleScene:
     scene = bpy.context.scene
     arm = _build_body(plan["body"])
     meshes = _meshes(arm)
-    bone_map = BoneMap.load(str(arm["posesynth_bone_map"]))
+    bone_map = BoneMap.load(str(arm[BONE_MAP_PROP]))
     missing = [j for j in mocap.canonical_joints() if j not in bone_map.joints]
     if missing:
         raise ValueError(f"body {plan['body']['kind']!r} does not realise the canonical joints {missing}; "

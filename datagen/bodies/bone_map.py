@@ -13,6 +13,11 @@ import numpy as np
 from datagen import mocap
 from datagen.bodies.assets import asset_path
 
+#: Custom property (on a body's armature object) with the body kind.
+BODY_PROP = "posesynth_body"
+#: Custom property (on a body's armature object) with the bone-map name.
+BONE_MAP_PROP = "posesynth_bone_map"
+
 #: Folder of the built-in bone maps.
 BONE_MAP_DIR = Path(__file__).resolve().parent / "bone_maps"
 
@@ -297,3 +302,9 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
         unrealised=tuple(unrealised_raw), joints=joints, body=data.get("body"), rig=data.get("rig"),
         description=str(data.get("description", "")),
     )
+
+
+def bone_map_name(obj: Any) -> Any:
+    """The bone-map name of a body's armature object (anything with ``.get``): its
+    :data:`BONE_MAP_PROP`, else its :data:`BODY_PROP` (a body kind names its bone map); None when neither."""
+    return obj.get(BONE_MAP_PROP) or obj.get(BODY_PROP)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +11,7 @@ import numpy as np
 
 from datagen import mocap
 from datagen.bodies.assets import asset_path
+from datagen.core.files import load_json
 
 #: Custom property (on a body's armature object) with the body kind.
 BODY_PROP = "posesynth_body"
@@ -185,11 +185,12 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
     if not path.is_file():
         raise BoneMapError(f"bone map file {path} not found")
     dups: list[str] = []
-    try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh, object_pairs_hook=_pairs_no_duplicates(dups))
-    except json.JSONDecodeError as exc:
-        raise BoneMapError(f"{path}: not valid JSON ({exc})") from exc
+
+    def fail(kind: str, _path: Path, exc: Exception) -> None:
+        if kind == "invalid":
+            raise BoneMapError(f"{path}: not valid JSON ({exc})") from exc
+
+    data = load_json(path, fail, object_pairs_hook=_pairs_no_duplicates(dups))
     errors: list[str] = []
     if dups:
         errors.append(f"duplicate keys (bones listed twice?): {sorted(set(dups))}")

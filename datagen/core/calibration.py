@@ -21,7 +21,6 @@ Errors name the file and the missing or malformed field (:class:`CalibrationErro
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from datagen.core.cameras import MAX_FISHEYE_FOV_DEG, CameraModel, CameraModelError, KannalaBrandt, Pinhole
+from datagen.core.files import load_json
 
 __all__ = ["CalibrationError", "kalibr_cameras", "load_calibration", "read_kalibr", "read_opencv_fisheye"]
 
@@ -60,10 +60,12 @@ def _read_any(path: Path) -> Any:
     if not path.is_file():
         raise CalibrationError(f"{path}: calibration file not found")
     if path.suffix.lower() == ".json":
-        try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise CalibrationError(f"{path}: not valid JSON: {exc}") from None
+
+        def fail(kind: str, _path: Path, exc: Exception) -> None:
+            if kind == "invalid":
+                raise CalibrationError(f"{path}: not valid JSON: {exc}") from None
+
+        return load_json(path, fail)
     return _read_yaml(path)
 
 

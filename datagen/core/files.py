@@ -1,4 +1,4 @@
-"""Atomic file writes: write a temporary file next to the target, fsync, then rename (and the JSON reader).
+"""Atomic file writes: write a temporary file next to the target, fsync, then rename; and the one JSON reader.
 
 A reader (or a resumed run) never sees a half-written file under the final name:
 if the write fails (disk full, permission, interrupt), the temporary file is
@@ -97,15 +97,44 @@ def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Pat
     return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
 
 
+def load_json(path: str | Path, on_error: Callable[[str, Path, Exception], None] | None = None, *,
+              object_pairs_hook: Callable[[list[tuple[str, Any]]], Any] | None = None) -> Any:
+    """The parsed JSON file ``path`` (UTF-8): the one JSON file reader.
+
+    On a failure ``on_error(kind, path, exc)`` is called inside the ``except`` block, with ``kind``
+    "missing" (FileNotFoundError), "unreadable" (another OSError or UnicodeDecodeError) or
+    "invalid" (json.JSONDecodeError); it raises the caller's own error (with the caller's
+    message and chaining). When it returns, or without ``on_error``, the original exception
+    propagates. ``object_pairs_hook`` goes to :func:`json.loads`.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        if on_error is not None:
+            on_error("missing", path, exc)
+        raise
+    except (OSError, UnicodeDecodeError) as exc:
+        if on_error is not None:
+            on_error("unreadable", path, exc)
+        raise
+    try:
+        return json.loads(text, object_pairs_hook=object_pairs_hook)
+    except json.JSONDecodeError as exc:
+        if on_error is not None:
+            on_error("invalid", path, exc)
+        raise
+
+
 def read_json(path: str | Path, error: type[Exception] = ValueError, what: str = "JSON") -> Any:
     """The parsed JSON file ``path``; a missing or unreadable file raises ``error`` naming it.
 
     ``what`` says what the file should be in the message ("JSON camera spec", ...).
     """
-    path = Path(path)
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise error(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+
+    def fail(kind: str, path: Path, exc: Exception) -> None:
+        if kind == "missing":
+            raise error(f"{path}: file not found") from None
         raise error(f"{path}: not readable {what} ({exc})") from None
+
+    return load_json(path, fail)

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from datagen.core.cameras import CameraModel, CameraModelError, from_dict
-from datagen.core.files import atomic_write_json
+from datagen.core.files import atomic_write_json, load_json
 
 #: Version written into ``estimate_version``.
 ESTIMATE_VERSION = 1
@@ -235,16 +235,16 @@ def read_estimate(path: str | Path) -> dict[str, Any]:
     EstimateFileError names the file and the field.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise EstimateFileError("estimate file not found", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise EstimateFileError(f"cannot read the estimate file: {exc}", path) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
+
+    def fail(kind: str, _path: Path, exc: Exception) -> None:
+        if kind == "missing":
+            raise EstimateFileError("estimate file not found", path) from None
+        if kind == "unreadable":
+            raise EstimateFileError(f"cannot read the estimate file: {exc}", path) from None
+        assert isinstance(exc, json.JSONDecodeError)
         raise EstimateFileError(f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}", path) from None
+
+    data = load_json(path, fail)
     out = validate_estimate(data, path)
     out["_path"] = str(path.resolve())
     return out

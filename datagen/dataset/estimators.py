@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from datagen.core.files import atomic_write_json
+from datagen.core.files import atomic_write_json, load_json
 from datagen.dataset.estimate_file import read_estimate
 
 # --------------------------------------------------------------------------- running estimators
@@ -139,7 +138,7 @@ def known_camera_of(image: str | Path) -> dict[str, Any] | None:
     path = camera_file_of(image)
     if not path.is_file():
         return None
-    return json.loads(path.read_text(encoding="utf-8"))
+    return load_json(path)
 
 __all__ = [
     "ESTIMATORS",

@@ -32,6 +32,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from datagen.core.files import load_json
 from datagen.dataset.layout import (
     _ID_RE,
     CAMERA_FIELDS,
@@ -51,17 +52,16 @@ from datagen.dataset.layout import (
 
 
 def _read_json(path: Path, what: str) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DatasetError(f"{what} not found", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"cannot read the {what}: {exc}", path) from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
+    def fail(kind: str, _path: Path, exc: Exception) -> None:
+        if kind == "missing":
+            raise DatasetError(f"{what} not found", path) from None
+        if kind == "unreadable":
+            raise DatasetError(f"cannot read the {what}: {exc}", path) from None
+        assert isinstance(exc, json.JSONDecodeError)
         raise DatasetError(f"the {what} is not valid JSON (truncated or corrupt?): {exc.msg} at line {exc.lineno}, "
                            f"column {exc.colno}", path) from None
+
+    return load_json(path, fail)
 
 
 def read_manifest(out_dir: str | Path) -> dict[str, Any]:

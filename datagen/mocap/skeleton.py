@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from datagen.core.files import load_json
 from datagen.mocap.errors import SkeletonError
 from datagen.mocap.motion import Motion
 from datagen.mocap.rotations import Y_UP_TO_Z_UP
@@ -80,12 +81,14 @@ def skeleton_dirs(dirs: DirsArg = None) -> list[Path]:
 def _read_json(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise SkeletonError("mapping file not found", path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise SkeletonError(f"invalid JSON: {exc.msg} (column {exc.colno})", path, line=exc.lineno) from None
-    except UnicodeDecodeError:
-        raise SkeletonError("not UTF-8 text", path) from None
+
+    def fail(kind: str, _path: Path, exc: Exception) -> None:
+        if isinstance(exc, json.JSONDecodeError):
+            raise SkeletonError(f"invalid JSON: {exc.msg} (column {exc.colno})", path, line=exc.lineno) from None
+        if isinstance(exc, UnicodeDecodeError):
+            raise SkeletonError("not UTF-8 text", path) from None
+
+    data = load_json(path, fail)
     if not isinstance(data, dict):
         raise SkeletonError("top level must be a JSON object", path, line=1)
     return data

@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path, PurePosixPath, PureWindowsPath
 from urllib.parse import quote
 
+from datagen.core.files import load_json
+
 #: The committed manifest.
 MANIFEST_PATH = Path(__file__).resolve().parent / "manifest.json"
 
@@ -151,12 +153,14 @@ def parse_manifest(raw: object, where: str = "manifest") -> Manifest:
 def load_manifest(path: str | Path | None = None) -> Manifest:
     """Read and validate a manifest file (default: the committed ``datagen/core/data/manifest.json``)."""
     path = Path(path) if path is not None else MANIFEST_PATH
-    try:
-        raw = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ManifestError(f"{path}: manifest not found") from exc
-    except json.JSONDecodeError as exc:
-        raise ManifestError(f"{path}: not valid JSON ({exc})") from exc
+
+    def fail(kind: str, _path: Path, exc: Exception) -> None:
+        if kind == "missing":
+            raise ManifestError(f"{path}: manifest not found") from exc
+        if kind == "invalid":
+            raise ManifestError(f"{path}: not valid JSON ({exc})") from exc
+
+    raw = load_json(path, fail)
     return parse_manifest(raw, str(path))
 
 

@@ -3,7 +3,8 @@
 Camera models from the add-on panel (:mod:`datagen.core.camera_samplers`), the files next to a
 render and the estimators' checkout (:mod:`datagen.dataset.estimators`), the add-on's dataset-job
 config (:mod:`datagen.dataset.jobs`), the estimate armature layout
-(:mod:`datagen.dataset.estimate_layout`) and an estimate as a motion (:mod:`datagen.retarget.estimate`).
+(:mod:`datagen.dataset.estimate_layout`), an estimate as a motion (:mod:`datagen.retarget.estimate`) and
+the light colour of a scene (:func:`datagen.render.conversions.blackbody_rgb`).
 """
 
 from __future__ import annotations
@@ -100,3 +101,12 @@ def test_pose_motion_reproduces_the_pose() -> None:
     np.testing.assert_allclose(motion.positions()[1], posed, atol=1e-9)
     mapping = identity_mapping(names)
     assert list(mapping.joints) == names and mapping.skeleton == tuple(names)
+
+
+def test_blackbody_rgb() -> None:
+    from datagen.render.conversions import blackbody_rgb
+
+    warm, day = blackbody_rgb(3200.0), blackbody_rgb(6500.0)
+    assert max(warm) == 1.0 and warm[0] > warm[1] > warm[2]
+    assert min(day) > 0.95  # nearly white
+    assert blackbody_rgb(100.0) == blackbody_rgb(1000.0)  # clamped to the fit's range

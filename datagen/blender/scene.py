@@ -23,6 +23,7 @@ from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
+from datagen.render.conversions import blackbody_rgb
 from datagen.retarget.rig import BoneMap
 from datagen.retarget.transfer import Retargeted, retarget
 
@@ -48,18 +49,6 @@ class SampleScene:
 @lru_cache(maxsize=8)
 def _motion(path: str) -> mocap.Motion:
     return mocap.load(path)
-
-
-def blackbody_rgb(kelvin: float) -> tuple[float, float, float]:
-    """Approximate linear RGB (max 1) of a black body at ``kelvin`` (Tanner Helland's fit, 1000-40000 K)."""
-    t = max(1000.0, min(40000.0, kelvin)) / 100.0
-    r = 255.0 if t <= 66 else 329.698727446 * (t - 60) ** -0.1332047592
-    g = 99.4708025861 * math.log(t) - 161.1195681661 if t <= 66 else 288.1221695283 * (t - 60) ** -0.0755148492
-    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.5177312231 * math.log(t - 10) - 305.0447927307)
-    srgb = [min(max(c, 0.0), 255.0) / 255.0 for c in (r, g, b)]
-    lin = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in srgb]
-    m = max(lin)
-    return (lin[0] / m, lin[1] / m, lin[2] / m)
 
 
 def _build_body(body: dict[str, Any]) -> bpy.types.Object:

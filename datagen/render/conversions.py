@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -57,3 +58,15 @@ def hex_to_linear(h: str) -> tuple[float, float, float]:
     """``"rrggbb"`` sRGB hex to linear RGB."""
     h = h.lstrip("#")
     return srgb_to_linear([int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)])
+
+
+def blackbody_rgb(kelvin: float) -> tuple[float, float, float]:
+    """Approximate linear RGB (max 1) of a black body at ``kelvin`` (Tanner Helland's fit, 1000-40000 K)."""
+    t = max(1000.0, min(40000.0, kelvin)) / 100.0
+    r = 255.0 if t <= 66 else 329.698727446 * (t - 60) ** -0.1332047592
+    g = 99.4708025861 * math.log(t) - 161.1195681661 if t <= 66 else 288.1221695283 * (t - 60) ** -0.0755148492
+    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.5177312231 * math.log(t - 10) - 305.0447927307)
+    srgb = [min(max(c, 0.0), 255.0) / 255.0 for c in (r, g, b)]
+    lin = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in srgb]
+    m = max(lin)
+    return (lin[0] / m, lin[1] / m, lin[2] / m)

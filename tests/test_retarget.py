@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from datagen.bodies import body_model
+from datagen.bodies.bone_map import BoneMapError, load_bone_map
 from datagen.retarget.quality import check_quality, quality
-from datagen.retarget.rig import BoneMap, RetargetError, TargetRig
-from datagen.retarget.transfer import matrices_to_quaternions, retarget, rotation_between
+from datagen.retarget.rig import RetargetError, TargetRig
+from datagen.retarget.transfer import check_bone_map, matrices_to_quaternions, retarget, rotation_between
 from tests.retarget_checks import SHORT_CLIPS, assert_report, short_motion
 
 
@@ -53,7 +54,7 @@ def test_quaternions_are_continuous() -> None:
 
 @pytest.mark.parametrize(("rel", "start", "count"), SHORT_CLIPS, ids=[Path(c[0]).stem for c in SHORT_CLIPS])
 def test_retarget_maths_meets_thresholds(rel: str, start: int, count: int) -> None:
-    result = retarget(short_motion(rel, start, count), rig_from_body_model(), BoneMap.load("mannequin"))
+    result = retarget(short_motion(rel, start, count), rig_from_body_model(), load_bone_map("mannequin"))
     report = quality(result)
     assert not check_quality(report), check_quality(report)
     # the rig keeps its own bone lengths
@@ -70,30 +71,33 @@ def test_rest_pose_difference_is_absorbed(monkeypatch: pytest.MonkeyPatch) -> No
 
     monkeypatch.setattr(datagen.retarget.transfer, "IK_MAX_TURN_RAD", 0.0)
     result = retarget(short_motion("mocap/cmu_bvh_mb/02_01.bvh", 1, 30), rig_from_body_model(),
-                      BoneMap.load("mannequin"))
+                      load_bone_map("mannequin"))
     assert quality(result)["segments"]["thigh"]["max_deg"] < 1e-4
 
 
 def test_bad_inputs_have_clear_errors(tmp_path: Path) -> None:
     rig = rig_from_body_model()
-    bm = BoneMap.load("mannequin")
+    bm = load_bone_map("mannequin")
     with pytest.raises(RetargetError, match="1 frame"):
         retarget(short_motion("mocap/cmu_bvh_mb/02_01.bvh", 0, 1), rig, bm)
     # a rig missing mapped bones: all of them listed
-    data = json.loads((Path(BoneMap.load("mannequin").source)).read_text())
+    data = json.loads(load_bone_map("mannequin").path.read_text())
     data["bones"]["Shin_L"] = data["bones"].pop("LeftLeg")
     data["bones"]["Thigh_L"] = data["bones"].pop("LeftUpLeg")
+    renamed = tmp_path / "renamed.json"
+    renamed.write_text(json.dumps(data))
     with pytest.raises(RetargetError, match=r"lacks bones.*Shin_L, Thigh_L"):
-        BoneMap.from_dict(data).check(rig)
+        check_bone_map(load_bone_map(renamed), rig)
     data["bones"]["Thigh_L"] = {"head": "l_hip", "tail": "l_kne"}
-    with pytest.raises(RetargetError, match=r"unknown canonical joints.*l_kne"):
-        BoneMap.from_dict(data)
-    with pytest.raises(RetargetError, match=r"bone map file .*nope\.json not found"):
-        BoneMap.load(tmp_path / "nope.json")
+    renamed.write_text(json.dumps(data))
+    with pytest.raises(BoneMapError, match=r"unknown canonical joint.*l_kne"):
+        load_bone_map(renamed)
+    with pytest.raises(BoneMapError, match=r"bone map file .*nope\.json not found"):
+        load_bone_map(tmp_path / "nope.json")
     bad = tmp_path / "bad.json"
     bad.write_text('{"bones": {}}')
-    with pytest.raises(RetargetError, match="'bones' must be a non-empty object"):
-        BoneMap.load(bad)
+    with pytest.raises(BoneMapError, match="'bones' must be a non-empty object"):
+        load_bone_map(bad)
     with pytest.raises(RetargetError, match=r"zero-length bones.*Hips"):
         TargetRig("r", ["Hips"], [-1], np.eye(3)[None], np.zeros((1, 3)), np.zeros((1, 3)))
     with pytest.raises(RetargetError, match="duplicate bone names"):
@@ -125,7 +129,7 @@ def test_foot_contact_correction_reduces_skating(monkeypatch: pytest.MonkeyPatch
     import datagen.retarget.transfer
 
     motion = short_motion("mocap/cmu_asfamc/49_08_cartwheel.amc", 0, 575)
-    rig, bm = rig_from_body_model(), BoneMap.load("mannequin")
+    rig, bm = rig_from_body_model(), load_bone_map("mannequin")
     with_ik = quality(retarget(motion, rig, bm))["foot_skating_ratio"]
     monkeypatch.setattr(datagen.retarget.transfer, "IK_MAX_TURN_RAD", 0.0)
     monkeypatch.setattr(datagen.retarget.transfer, "_contact_offset", lambda C, *a: np.zeros((len(C), 2)))

@@ -52,14 +52,14 @@ def retarget_mocap(scene: bpy.types.Scene, motion_path: str | Path, body: str = 
 def body_joints(arm_obj: bpy.types.Object) -> tuple[list[str], np.ndarray]:
     """Canonical joint names and world positions (K, 3, metres) of a PoseSynth body as posed now."""
     from datagen.blender.retarget import read_rig
-    from datagen.retarget.rig import BoneMap
+    from datagen.bodies.bone_map import load_bone_map
 
-    bone_map = BoneMap.load(str(bone_map_name(arm_obj)))
+    bone_map = load_bone_map(str(bone_map_name(arm_obj)))
     rig = read_rig(arm_obj)
     mw = np.array(arm_obj.matrix_world)
     heads = np.array([mw[:3, :3] @ np.array(arm_obj.pose.bones[n].head) + mw[:3, 3] for n in rig.bone_names])
     tails = np.array([mw[:3, :3] @ np.array(arm_obj.pose.bones[n].tail) + mw[:3, 3] for n in rig.bone_names])
-    return bone_map.positions(rig, heads, tails)
+    return bone_map.positions(rig.bone_names, heads, tails)
 
 
 def camera_pose_for_body(arm_obj: bpy.types.Object | None, egocentric: bool, distance_m: float = 3.5,
@@ -109,10 +109,10 @@ def setup_camera(scene: bpy.types.Scene, model: CameraModel, egocentric: bool = 
     apply_camera_model(scene, camera, model, None)
     M = Matrix(blender_camera_matrix_world(T).tolist())
     if egocentric and body is not None:
-        from datagen.retarget.rig import BoneMap
+        from datagen.bodies.bone_map import load_bone_map
 
-        bone_map = BoneMap.load(str(bone_map_name(body)))
-        head_bone = next(b for b, (h, _) in bone_map.bones.items() if h == "head")
+        bone_map = load_bone_map(str(bone_map_name(body)))
+        head_bone = next(b for b, (h, _) in bone_map.mapped.items() if h == "head")
         camera.parent = body
         camera.parent_type = "BONE"
         camera.parent_bone = head_bone

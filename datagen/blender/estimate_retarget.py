@@ -57,7 +57,7 @@ import numpy as np
 from mathutils import Quaternion, Vector
 
 from datagen import mocap
-from datagen.bodies.bone_map import bone_map_name
+from datagen.bodies.bone_map import bone_map_name, load_bone_map
 from datagen.retarget.estimate import (
     RIG_TOE_FRACTION,
     EstimateRetargetError,
@@ -67,7 +67,6 @@ from datagen.retarget.estimate import (
     identity_mapping,
     pose_motion,
 )
-from datagen.retarget.rig import BoneMap
 from datagen.retarget.transfer import Retargeted, retarget
 
 #: Custom property of a posed body: the name of the estimate armature it follows.
@@ -84,8 +83,8 @@ def rest_template(body: bpy.types.Object) -> dict[str, np.ndarray]:
     from datagen.blender.retarget import read_rig
 
     rig = read_rig(body)
-    bone_map = BoneMap.load(str(bone_map_name(body)))
-    names, C = bone_map.positions(rig, rig.world_heads, rig.world_tails)
+    bone_map = load_bone_map(str(bone_map_name(body)))
+    names, C = bone_map.positions(rig.bone_names, rig.world_heads, rig.world_tails)
     T = dict(zip(names, C, strict=True))
     if "neck" not in T:
         T["neck"] = 0.5 * (T["spine_upper"] + T["head"])
@@ -169,7 +168,7 @@ def retarget_estimate(estimate: bpy.types.Object, body: str | bpy.types.Object =
     filled = fill_canonical(known, template)
     motion = pose_motion(names, np.array([filled[n] for n in names]), np.array([template[n] for n in names]),
                          parents, source=f"estimate {estimate.name}")
-    bone_map = BoneMap.load(str(bone_map_name(body)))
+    bone_map = load_bone_map(str(bone_map_name(body)))
     result = retarget(motion, read_rig(body), bone_map, identity_mapping(names))
     _set_pose(body, result)
     posed = body_canonical_joints(body)

@@ -14,8 +14,8 @@ import numpy as np
 
 from datagen import mocap
 from datagen.blender import compat
-from datagen.bodies.bone_map import bone_map_name
-from datagen.retarget.rig import BoneMap, TargetRig
+from datagen.bodies.bone_map import BoneMap, bone_map_name, load_bone_map
+from datagen.retarget.rig import TargetRig
 from datagen.retarget.transfer import Retargeted, retarget
 
 
@@ -127,7 +127,7 @@ def retarget_onto(arm_obj: bpy.types.Object, motion: mocap.Motion | str | Path, 
         if not bone_map:
             raise ValueError(f"{arm_obj.name}: no bone map given and no posesynth_bone_map property")
     if not isinstance(bone_map, BoneMap):
-        bone_map = BoneMap.load(str(bone_map))
+        bone_map = load_bone_map(str(bone_map))
     result = retarget(motion, read_rig(arm_obj), bone_map, mapping)
     bake(arm_obj, result, frame_start=frame_start)
     return result

@@ -20,11 +20,10 @@ import numpy as np
 from datagen import mocap
 from datagen.blender import compat
 from datagen.blender.retarget import read_rig
-from datagen.bodies.bone_map import BONE_MAP_PROP
+from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, load_bone_map
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
 from datagen.render.conversions import blackbody_rgb
-from datagen.retarget.rig import BoneMap
 from datagen.retarget.transfer import Retargeted, retarget
 
 PERSON_PASS_INDEX = 1
@@ -82,7 +81,7 @@ def ensure_part_ids(arm: bpy.types.Object, bone_map: BoneMap, meshes: list[bpy.t
     """Give every body mesh an integer face attribute ``part_id``: the part of the dominant bone of
     most of the face's vertices (bodies built without one; the mannequin has its own)."""
     rig = read_rig(arm)
-    bone_part = dict(zip(rig.bone_names, parts.bone_parts(rig.bone_names, rig.parents, bone_map.bones),
+    bone_part = dict(zip(rig.bone_names, parts.bone_parts(rig.bone_names, rig.parents, bone_map.mapped),
                          strict=True))
     for mesh_obj in meshes:
         mesh = mesh_obj.data
@@ -185,7 +184,7 @@ def posed_joints(arm: bpy.types.Object, result: Retargeted) -> tuple[list[str], 
     mw = np.array(arm.matrix_world)
     heads = np.array([mw[:3, :3] @ np.array(arm.pose.bones[n].head) + mw[:3, 3] for n in result.rig.bone_names])
     tails = np.array([mw[:3, :3] @ np.array(arm.pose.bones[n].tail) + mw[:3, 3] for n in result.rig.bone_names])
-    return result.bone_map.positions(result.rig, heads, tails)
+    return result.bone_map.positions(result.rig.bone_names, heads, tails)
 
 
 def _world(scene: bpy.types.Scene, background: dict[str, Any]) -> None:
@@ -255,14 +254,14 @@ def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
         target = J[names.index("pelvis")] + np.asarray(pose["target_offset_m"])
         return external_camera(target, facing, pose["azimuth"], pose["elevation"], pose["distance_m"], pose["roll"])
     # egocentric: the head bone's rotation since rest turns the rest facing and up with the head
-    head_bone = next(b for b, (h, _) in sample.bone_map.bones.items() if h == "head")
+    head_bone = next(b for b, (h, _) in sample.bone_map.mapped.items() if h == "head")
     arm = sample.armature
     mw = np.array(arm.matrix_world)[:3, :3]
     posed = mw @ np.array(arm.pose.bones[head_bone].matrix)[:3, :3]
     rest = mw @ np.array(arm.data.bones[head_bone].matrix_local)[:3, :3]
     turn = posed @ rest.T
     rig = sample.result.rig
-    rest_names, rest_J = sample.bone_map.positions(rig, rig.world_heads, rig.world_tails)
+    rest_names, rest_J = sample.bone_map.positions(rig.bone_names, rig.world_heads, rig.world_tails)
     rest_facing = body_facing(rest_J[rest_names.index("l_hip")], rest_J[rest_names.index("r_hip")])
     return egocentric_camera(J[names.index("head")], turn @ rest_facing, turn @ np.array([0.0, 0.0, 1.0]),
                              pose["pitch"], pose["forward_m"], pose["up_m"], np.asarray(pose["jitter_rot"]),
@@ -275,8 +274,8 @@ def build_sample_scene(plan: dict[str, Any]) -> SampleScene:
     scene = bpy.context.scene
     arm = _build_body(plan["body"])
     meshes = _meshes(arm)
-    bone_map = BoneMap.load(str(arm[BONE_MAP_PROP]))
-    missing = [j for j in mocap.canonical_joints() if j not in bone_map.joints]
+    bone_map = load_bone_map(str(arm[BONE_MAP_PROP]))
+    missing = [j for j in mocap.canonical_joints() if j not in bone_map.terms]
     if missing:
         raise ValueError(f"body {plan['body']['kind']!r} does not realise the canonical joints {missing}; "
                          "dataset labels need all of them (choose another body.kinds)")

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -34,8 +35,7 @@ class BoneMapError(ValueError):
 # --------------------------------------------------------------------------- bone maps
 
 
-@dataclass(frozen=True)
-class Segment:
+class Segment(NamedTuple):
     """A canonical segment realised by a bone: the bone's head sits at ``head``, it points towards ``tail``."""
 
     head: str
@@ -73,10 +73,15 @@ class BoneMap:
     rig: str | None = None
     description: str = ""
 
-    @property
+    @cached_property
     def mapped(self) -> dict[str, Segment]:
         """Bones that realise a segment (file order)."""
         return {b: s for b, s in self.bones.items() if s is not None}
+
+    @cached_property
+    def terms(self) -> dict[str, tuple[JointTerm, ...]]:
+        """:meth:`joint_terms`, computed once."""
+        return self.joint_terms()
 
     @property
     def follow_parent(self) -> list[str]:
@@ -114,6 +119,19 @@ class BoneMap:
         return {j: sum(w * np.asarray(heads[b] if end == "head" else tails[b], dtype=np.float64)
                        for w, end, b in terms)
                 for j, terms in self.joint_terms().items()}
+
+    def positions(self, bone_names: Sequence[str], heads: np.ndarray,
+                  tails: np.ndarray) -> tuple[list[str], np.ndarray]:
+        """Canonical joint positions (..., K, 3), canonical order, from the heads/tails (..., B, 3) of the
+        rig bones ``bone_names`` (B); the names of the K joints the map realises."""
+        names = [c for c in mocap.canonical_joints() if c in self.terms]
+        index = {b: i for i, b in enumerate(bone_names)}
+        out = np.zeros((*heads.shape[:-2], len(names), 3))
+        for k, c in enumerate(names):
+            for w, end, bone in self.terms[c]:
+                b = index[bone]
+                out[..., k, :] += w * (heads[..., b, :] if end == "head" else tails[..., b, :])
+        return names, out
 
     def check_bones(self, bone_names: Iterable[str], where: str = "") -> None:
         """Raise :class:`BoneMapError` unless the map lists exactly the bones ``bone_names`` (lists both ways).

@@ -25,6 +25,7 @@ import cv2
 
 from datagen import mocap
 from datagen.blender.retarget_run import BODIES, run_retarget
+from datagen.bodies.bone_map import BoneMapError
 from datagen.core.files import atomic_write, atomic_write_json
 from datagen.core.paths import input_file
 from datagen.retarget.quality import check_quality, format_report
@@ -64,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             atomic_write_json(args.json, reports)
         return 0 if all(not check_quality(r) for r in reports) else 1
-    except (mocap.MocapError, RetargetError, FileNotFoundError) as exc:
+    except (mocap.MocapError, RetargetError, BoneMapError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,14 +1,10 @@
-"""The target of a retarget (bpy-free): a body rig's rest pose (:class:`TargetRig`) and its bone map."""
+"""The target of a retarget (bpy-free): a body rig's rest pose (:class:`TargetRig`) and the retarget errors."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 import numpy as np
-
-from datagen.mocap import canonical_joints
 
 
 class RetargetError(ValueError):
@@ -74,88 +70,3 @@ class TargetRig:
     @property
     def world_tails(self) -> np.ndarray:
         return self.tails @ self.object_matrix[:3, :3].T + self.object_matrix[:3, 3]
-
-
-@dataclass
-class BoneMap:
-    """Which rig bone realises which canonical segment.
-
-    Attributes:
-        name: the map's name.
-        root: the bone that carries the root translation.
-        bones: bone -> (canonical joint at its head, canonical joint it points to).
-        joints: canonical joint -> list of (weight, "head" | "tail", bone) giving its position on the
-            rig; derived from ``bones`` where not given (a canonical joint that is some mapped bone's
-            head or tail), plus explicit entries such as the pelvis as the mean of the hip bones' heads.
-    """
-
-    name: str
-    root: str
-    bones: dict[str, tuple[str, str]]
-    joints: dict[str, list[tuple[float, str, str]]] = field(default_factory=dict)
-    source: str = ""
-
-    def __post_init__(self) -> None:
-        canon = set(canonical_joints())
-        bad = sorted({j for pair in self.bones.values() for j in pair} - canon | set(self.joints) - canon)
-        if bad:
-            raise RetargetError(f"bone map {self.name!r}: unknown canonical joints {bad}")
-        derived: dict[str, list[tuple[float, str, str]]] = {}
-        for bone, (head, _tail) in self.bones.items():
-            derived.setdefault(head, [(1.0, "head", bone)])
-        for bone, (_head, tail) in self.bones.items():
-            if tail not in derived:
-                derived[tail] = [(1.0, "tail", bone)]
-        self.joints = {**derived, **self.joints}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "") -> BoneMap:
-        """Build from the JSON form (grammar: ``docs/bodies.md``)."""
-        where = source or "bone map"
-        try:
-            bones = {b: (v["head"], v["tail"]) for b, v in data["bones"].items() if v != "follow_parent"}
-            joints = {}
-            for c, spec in data.get("joints", {}).items():
-                terms = spec["mean"] if "mean" in spec else [spec]
-                joints[c] = [(1.0 / len(terms), "head" if "head" in t else "tail", t.get("head", t.get("tail")))
-                             for t in terms]
-            return cls(name=data.get("name", Path(source).stem), root=data["root"], bones=bones, joints=joints,
-                       source=source)
-        except (KeyError, TypeError, AttributeError) as exc:
-            raise RetargetError(f"{where}: malformed bone map ({exc!r} missing or wrong type)") from None
-
-    @classmethod
-    def load(cls, name_or_path: str | Path) -> BoneMap:
-        """Load ``datagen/bone_maps/NAME.json`` or a JSON file path, validated by
-        :func:`datagen.bodies.bone_map.load_bone_map` (which lists every problem of the file)."""
-        from datagen.bodies.bone_map import BoneMapError, load_bone_map
-
-        try:
-            asset_map = load_bone_map(name_or_path)
-        except BoneMapError as exc:
-            raise RetargetError(str(exc)) from None
-        bones = {b: (seg.head, seg.tail) for b, seg in asset_map.mapped.items()}
-        return cls(name=asset_map.name, root=asset_map.root, bones=bones,
-                   joints={c: list(terms) for c, terms in asset_map.joints.items()}, source=str(asset_map.path))
-
-    def check(self, rig: TargetRig) -> None:
-        """Raise RetargetError listing every mapped bone the rig lacks."""
-        used = {self.root, *self.bones, *(b for terms in self.joints.values() for _, _, b in terms)}
-        missing = sorted(used - set(rig.bone_names))
-        if missing:
-            raise RetargetError(
-                f"rig {rig.name!r} lacks bones named in bone map {self.name!r}: {', '.join(missing)}"
-            )
-        for needed in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle"):
-            if needed not in self.joints:
-                raise RetargetError(f"bone map {self.name!r}: canonical joint {needed!r} is not on the rig")
-
-    def positions(self, rig: TargetRig, heads: np.ndarray, tails: np.ndarray) -> tuple[list[str], np.ndarray]:
-        """Canonical joint positions (..., K, 3) from rig bone heads/tails (..., B, 3), canonical order."""
-        names = [c for c in canonical_joints() if c in self.joints]
-        out = np.zeros((*heads.shape[:-2], len(names), 3))
-        for k, c in enumerate(names):
-            for w, end, bone in self.joints[c]:
-                b = rig.index(bone)
-                out[..., k, :] += w * (heads[..., b, :] if end == "head" else tails[..., b, :])
-        return names, out

@@ -40,10 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datagen.bodies.bone_map import BoneMap
 from datagen.mocap import Motion, SourceMapping, canonical_joints, detect_mapping, load_mapping
 from datagen.mocap import canonical_parents as mocap_canonical_parents
 from datagen.mocap.errors import MocapError
-from datagen.retarget.rig import BoneMap, RetargetError, TargetRig
+from datagen.retarget.rig import RetargetError, TargetRig
 
 #: Canonical chains whose overall direction is kept exact (the trunk and the neck): after the
 #: per-bone transfer, the chain's bones turn together about its first joint so that the rig's
@@ -148,7 +149,7 @@ class Retargeted:
         """The rig's canonical joints (F, K, 3) from posed bone ends (ours, or e.g. Blender's)."""
         heads = self.world_heads if heads is None else heads
         tails = self.world_tails if tails is None else tails
-        return self.bone_map.positions(self.rig, heads, tails)
+        return self.bone_map.positions(self.rig.bone_names, heads, tails)
 
 
 # ----------------------------------------------------------------------------------------------- retarget
@@ -252,13 +253,13 @@ def _pin_feet(W: np.ndarray, heads: np.ndarray, tails: np.ndarray, rig: TargetRi
     """
     from scipy.ndimage import gaussian_filter1d
 
-    tnames, T = bone_map.positions(rig, heads, tails)
+    tnames, T = bone_map.positions(rig.bone_names, heads, tails)
     toe = foot_joint(tnames)
     changed = False
     for side in "lr":
         names = [f"{side}_hip", f"{side}_knee", f"{side}_ankle", f"{side}_{toe}"]
-        thigh = next((b for b, (h, _) in bone_map.bones.items() if h == names[0]), None)
-        shin = next((b for b, (h, _) in bone_map.bones.items() if h == names[1]), None)
+        thigh = next((b for b, (h, _) in bone_map.mapped.items() if h == names[0]), None)
+        shin = next((b for b, (h, _) in bone_map.mapped.items() if h == names[1]), None)
         if thigh is None or shin is None or not all(n in tnames for n in names):
             continue
         H, K, A, P = (T[:, tnames.index(n)] for n in names)
@@ -310,12 +311,25 @@ def _facing(names: list[str], P: np.ndarray) -> np.ndarray:
     return forward / np.linalg.norm(forward)
 
 
+def check_bone_map(bone_map: BoneMap, rig: TargetRig) -> None:
+    """Raise RetargetError listing every mapped bone the rig lacks, or a leg/pelvis joint the map does not give."""
+    used = {bone_map.root, *bone_map.mapped, *(b for terms in bone_map.terms.values() for _, _, b in terms)}
+    missing = sorted(used - set(rig.bone_names))
+    if missing:
+        raise RetargetError(
+            f"rig {rig.name!r} lacks bones named in bone map {bone_map.name!r}: {', '.join(missing)}"
+        )
+    for needed in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle"):
+        if needed not in bone_map.terms:
+            raise RetargetError(f"bone map {bone_map.name!r}: canonical joint {needed!r} is not on the rig")
+
+
 def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceMapping | str | None = None,
              ) -> Retargeted:
     """Retarget ``motion`` onto ``rig`` (see the module docstring for the method)."""
     if motion.num_frames < 2:
         raise RetargetError(f"{motion.source or 'motion'}: {motion.num_frames} frame(s); retargeting needs at least 2")
-    bone_map.check(rig)
+    check_bone_map(bone_map, rig)
     if mapping is None:
         mapping = detect_mapping(motion)
     elif isinstance(mapping, str):
@@ -326,7 +340,7 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     except MocapError as exc:
         raise RetargetError(str(exc)) from None
     C0 = C0[0]
-    missing = sorted({j for pair in bone_map.bones.values() for j in pair} - set(cnames))
+    missing = sorted({j for pair in bone_map.mapped.values() for j in pair} - set(cnames))
     if missing:
         raise RetargetError(f"source mapping {mapping.name!r} lacks canonical joints {missing}")
     ci = {n: i for i, n in enumerate(cnames)}
@@ -336,7 +350,7 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     # rest of the rig in the world, canonical joints on it
     T0 = rig.world_rest_rotations
     h0, t0 = rig.world_heads, rig.world_tails
-    tnames, tC0 = bone_map.positions(rig, h0, t0)
+    tnames, tC0 = bone_map.positions(rig.bone_names, h0, t0)
     ratio = _leg_length(tnames, tC0) / max(_leg_length(cnames, C0), 1e-9)
 
     # facing alignment: turn the rig's rest to face like the source's rest
@@ -348,12 +362,12 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     W = np.zeros((F, B, 3, 3))
     mapped = np.zeros(B, dtype=bool)
     for b, name in enumerate(rig.bone_names):
-        if name not in bone_map.bones:
+        if name not in bone_map.mapped:
             if rig.parents[b] < 0:  # an unmapped armature root (e.g. a floor-level "Root") stays at rest
                 W[:, b] = T0a[b]
             continue
         mapped[b] = True
-        head, tail = bone_map.bones[name]
+        head, tail = bone_map.mapped[name]
         j = _driving_joint(mapping, motion, head)
         seg0 = C0[ci[tail]] - C0[ci[head]]
         if np.linalg.norm(seg0) < _MIN_SEGMENT_M:
@@ -389,11 +403,11 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     heads, tails = forward_kinematics()
     for start, end in CHAINS:
         path = _canonical_path(start, end)
-        members = [b for b, n in enumerate(rig.bone_names) if n in bone_map.bones
-                   and bone_map.bones[n][0] in path and bone_map.bones[n][1] in path]
+        members = [b for b, n in enumerate(rig.bone_names) if n in bone_map.mapped
+                   and bone_map.mapped[n][0] in path and bone_map.mapped[n][1] in path]
         if not members or start not in tnames or end not in tnames:
             continue
-        _, tc = bone_map.positions(rig, heads, tails)
+        _, tc = bone_map.positions(rig.bone_names, heads, tails)
         v_t = tc[:, tnames.index(end)] - tc[:, tnames.index(start)]
         v_s = C[:, ci[end]] - C[:, ci[start]]
         ok = (np.linalg.norm(v_t, axis=1) > _MIN_SEGMENT_M) & (np.linalg.norm(v_s, axis=1) > _MIN_SEGMENT_M)
@@ -403,12 +417,12 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
             W[:, b] = Q @ W[:, b]
         heads, tails = forward_kinematics()
 
-    _, rel = bone_map.positions(rig, heads, tails)
+    _, rel = bone_map.positions(rig.bone_names, heads, tails)
     root = rig.index(bone_map.root)
     subtree = np.zeros(B, dtype=bool)
     for b in range(B):
         subtree[b] = b == root or (rig.parents[b] >= 0 and subtree[rig.parents[b]])
-    pelvis_bones = {bone for _, _, bone in bone_map.joints["pelvis"]}
+    pelvis_bones = {bone for _, _, bone in bone_map.terms["pelvis"]}
     if not all(subtree[rig.index(bone)] for bone in pelvis_bones):
         raise RetargetError(f"bone map {bone_map.name!r}: the pelvis is not below the root bone {bone_map.root!r}")
     root_world = ratio * C[:, ci["pelvis"]] - rel[:, tnames.index("pelvis")]

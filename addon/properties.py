@@ -23,7 +23,7 @@ CAMERA_MODEL_ITEMS = [
     ("FISHEYE", "Fisheye", "Kannala-Brandt fisheye (paper B: f, k1, k2)"),
 ]
 PRESET_ITEMS = [
-    ("external_pinhole", "External pinhole", "Third-person pinhole views (datagen/presets)"),
+    ("external_pinhole", "External pinhole", "Third-person pinhole views (datagen/dataset/presets)"),
     ("external_fisheye", "External fisheye", "Third-person Kannala-Brandt fisheye views"),
     ("egocentric_fisheye", "Egocentric fisheye", "Head-mounted fisheye looking down at the wearer"),
 ]

@@ -24,7 +24,7 @@ Frames and units of every body built here (as for the mannequin):
 
 Each armature object carries the custom properties ``posesynth_body`` (the kind:
 ``"makehuman"``, ``"quaternius"``), ``posesynth_bone_map`` (name of its bone map
-in ``datagen/bone_maps``), ``posesynth_height`` (metres) and
+in ``datagen/bodies/bone_maps``), ``posesynth_height`` (metres) and
 ``posesynth_assets`` (JSON list of the asset files used, relative to the data
 directory).
 """
@@ -85,7 +85,7 @@ def register_body(kind: str, builder: BodyBuilder, bone_map: str | None = None,
                   default_name: str | None = None) -> None:
     """Make ``build_body(kind)`` call ``builder``; it then sets ``posesynth_body``/``posesynth_bone_map``.
 
-    ``bone_map`` is a bone-map name (``datagen/bone_maps/NAME.json``) or ``None``
+    ``bone_map`` is a bone-map name (``datagen/bodies/bone_maps/NAME.json``) or ``None``
     when the body has none yet. Registering a kind again replaces it.
     """
     _REGISTRY[kind] = BodyKind(kind, builder, bone_map, default_name or kind.capitalize())

@@ -42,7 +42,7 @@ metres, Y up, front +Z; :data:`GLTF_TO_BLENDER` = ``(x, -z, y)`` is the axis
 change Blender's importer applies. :func:`read_gltf_skeleton` reads its joints
 and end-site nodes (``*_end``) so that leaf bones get their real tips.
 
-Bone maps (``datagen/bone_maps/*.json``, grammar in ``docs/bodies.md``): for
+Bone maps (``datagen/bodies/bone_maps/*.json``, grammar in ``docs/bodies.md``): for
 each rig, which bone realises which canonical segment (:func:`load_bone_map`).
 """
 

@@ -5,7 +5,7 @@ the default given here. Unknown sections or keys are errors that name the key an
 the valid ones. Angles are in degrees in the file (converted to radians where used),
 lengths in metres, ranges are ``[low, high]`` (uniform).
 
-Presets live in ``datagen/presets/NAME.toml``; ``--config NAME`` finds them by name.
+Presets live in ``datagen/dataset/presets/NAME.toml``; ``--config NAME`` finds them by name.
 """
 
 from __future__ import annotations

@@ -26,11 +26,18 @@ import torch
 from datagen.atomic import atomic_write_json
 from datagen.cameras import FisheyeSampler
 from datagen.paths import input_file
-
-from .losses import AC_KINDS, LossWeights
-from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
-from .model import BACKBONES, FisheyeConfig, FisheyePoseNet
-from .train import CheckpointError, StepLoader, TrainConfig, evaluate, load_lifting_weights, load_model, train
+from pipeline.fisheye.losses import AC_KINDS, LossWeights
+from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
+from pipeline.fisheye.model import BACKBONES, FisheyeConfig, FisheyePoseNet
+from pipeline.fisheye.train import (
+    CheckpointError,
+    StepLoader,
+    TrainConfig,
+    evaluate,
+    load_lifting_weights,
+    load_model,
+    train,
+)
 
 #: ``--data`` value that selects mocap pairs (lifting pre-training / evaluation without images).
 MOCAP = "mocap"
@@ -79,8 +86,7 @@ def _pose_dataset(root: str, test_clips: Sequence[str] | None, split: str, image
     from functools import partial
 
     from pipeline.data import PoseDataset, split_by_clip
-
-    from .estimate import sample_to_input
+    from pipeline.fisheye.estimate import sample_to_input
 
     transform = partial(sample_to_input, image_size=tuple(image_size)) if image_size is not None else None
     ds = PoseDataset(root, joint_set="xr_egopose16", load_images=images, transform=transform)
@@ -194,8 +200,7 @@ def run_estimate(args: argparse.Namespace) -> int:
     """``estimate``: one image -> estimate file (DESIGN.md)."""
     from datagen.dataset_io import DatasetError, read_image
     from datagen.estimate_file import write_estimate
-
-    from .estimate import confidence_threshold, estimate_image
+    from pipeline.fisheye.estimate import confidence_threshold, estimate_image
 
     try:
         camera = json.loads(args.camera.read_text()) if args.camera is not None else None

@@ -28,8 +28,7 @@ import numpy as np
 import torch
 
 from datagen.mocap import load_target
-
-from .model import FisheyePoseNet
+from pipeline.fisheye.model import FisheyePoseNet
 
 
 def confidence_threshold(meta: dict[str, Any] | None, default: float = 0.0) -> float:

@@ -48,12 +48,11 @@ from datagen.atomic import atomic_write, atomic_write_json
 from datagen.cameras import FisheyeSampler
 from datagen.mocap import load_target
 from datagen.paths import data_path
-
-from .estimate import sample_to_input
-from .losses import LossWeights, total_loss
-from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
-from .model import FisheyeConfig, FisheyePoseNet, lifting_inputs
-from .train import (
+from pipeline.fisheye.estimate import sample_to_input
+from pipeline.fisheye.losses import LossWeights, total_loss
+from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
+from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet, lifting_inputs
+from pipeline.fisheye.train import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
     PooledBatches,

@@ -39,8 +39,7 @@ import torch
 
 from datagen.cameras import kannala_brandt_project
 from pipeline.checkpoint_files import reject_unknown_fields
-
-from .model import CalibrationParameterisation
+from pipeline.fisheye.model import CalibrationParameterisation
 
 #: Loss kinds of the auto-calibration loss.
 AC_KINDS = ("l1", "l2")

@@ -40,9 +40,8 @@ from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
 from datagen.sampling import sample_seed
 from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
-
-from .losses import LossWeights, project_with_calib, total_loss
-from .model import (
+from pipeline.fisheye.losses import LossWeights, project_with_calib, total_loss
+from pipeline.fisheye.model import (
     CALIB_NAMES,
     MODEL_KINDS,
     FisheyeConfig,

@@ -36,11 +36,10 @@ import numpy as np
 from datagen.atomic import read_json
 from datagen.paths import input_file
 from pipeline.models import default_checkpoint
-
-from . import data
-from .frontend_types import FRONT_ENDS, NUM_JOINTS
-from .model_io import ModelFileError, load_stage3d, model_files, save_stage3d, stage3d_matches
-from .stage3d import SelfOcc3D, SelfOcc3DConfig
+from pipeline.selfocc import data
+from pipeline.selfocc.frontend_types import FRONT_ENDS, NUM_JOINTS
+from pipeline.selfocc.model_io import ModelFileError, load_stage3d, model_files, save_stage3d, stage3d_matches
+from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig
 
 #: Front end of ``estimate`` when none is given: MediaPipe measured best on the synthetic test renders
 #: and the real photos (docs/selfocc_report/pck.md); ``parts+selfocc`` is paper A's own.
@@ -139,7 +138,7 @@ def run_train(args: argparse.Namespace) -> int:
                                                "seconds_fit": round(t2 - t1, 2)})
             say(f"3D stage: fitted in {t2 - t1:.1f} s; wrote {npz} ({npz.stat().st_size / 1e6:.1f} MB) and {js}")
         if args.detector_data:
-            from .part_detector import train_part_detector
+            from pipeline.selfocc.part_detector import train_part_detector
 
             missing = [str(d) for d in args.detector_data if not Path(d).is_dir()]
             if missing:
@@ -188,7 +187,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     """``evaluate``: MPJPE (mm) of the 3D stage on held-out CMU clips and, with ``--data``, on renders."""
-    from .evaluate import evaluate_dataset, evaluate_mocap, heldout_view_set, write_report
+    from pipeline.selfocc.evaluate import evaluate_dataset, evaluate_mocap, heldout_view_set, write_report
 
     say = _progress(not args.no_progress)
     ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")
@@ -477,7 +476,7 @@ def run_estimate(args: argparse.Namespace) -> int:
             pixels, scores = read_joints_2d(Path(args.joints_2d), model.joint_names_)
             front_end = "joints-2d-file"
         else:
-            from . import frontend
+            from pipeline.selfocc import frontend
 
             front_end = args.front_end
             det_model = pic = None

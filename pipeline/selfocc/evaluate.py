@@ -42,11 +42,10 @@ from typing import Any
 import numpy as np
 
 from datagen.atomic import atomic_write
-
-from . import data
-from .lift import procrustes_align
-from .stage3d import SelfOcc3D
-from .view_classifier import circular_view_error
+from pipeline.selfocc import data
+from pipeline.selfocc.lift import procrustes_align
+from pipeline.selfocc.stage3d import SelfOcc3D
+from pipeline.selfocc.view_classifier import circular_view_error
 
 #: Paper A, Table 2 (HumanEva-I, walking / jogging, subjects S1-S3, mm) and section 4.2's summary.
 PAPER_A = {
@@ -276,7 +275,7 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
     runners: dict[str, Callable[[np.ndarray, tuple[float, float, float, float]], Any]] = {}
     if front_ends:
         try:
-            from . import frontend
+            from pipeline.selfocc import frontend
         except ImportError as exc:
             notes.append(f"front ends {list(front_ends)} skipped: pipeline.selfocc.frontend is not available ({exc})")
             frontend = None
@@ -330,7 +329,7 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
             rgb = (s["image"].numpy().transpose(1, 2, 0) * 255.0).round().clip(0, 255).astype(np.uint8)
         box = padded_box(gt2d, W, H)
         if runners:
-            from .part_detector import box_from_joints
+            from pipeline.selfocc.part_detector import box_from_joints
 
             box = box_from_joints(gt2d)  # the padding the part detector was trained with
         for setting in settings:

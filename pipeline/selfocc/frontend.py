@@ -51,9 +51,8 @@ from typing import Any
 import numpy as np
 
 from datagen.dataset_io import read_image
-
-from .frontend_types import FRONT_ENDS, NUM_JOINTS, Detection2D
-from .part_detector import (
+from pipeline.selfocc.frontend_types import FRONT_ENDS, NUM_JOINTS, Detection2D
+from pipeline.selfocc.part_detector import (
     PartDetector,
     apply_affine,
     box_from_joints,
@@ -173,13 +172,13 @@ def detect_2d(rgb: np.ndarray | str | Path, front_end: str, box: Sequence[float]
     if front_end not in FRONT_ENDS:
         raise ValueError(f"detect_2d: front_end={front_end!r} must be one of {FRONT_ENDS}")
     if front_end == "mediapipe":
-        from .mediapipe_frontend import detect_mediapipe
+        from pipeline.selfocc.mediapipe_frontend import detect_mediapipe
 
         return detect_mediapipe(rgb, box=box)
     if detector is None or pictorial is None:
         raise ValueError(f"detect_2d: front end {front_end!r} needs the part detector and the pictorial model "
                          "(detector, pictorial = load_front_end(model_dir))")
-    from .pictorial import infer
+    from pipeline.selfocc.pictorial import infer
 
     image = _as_rgb(rgb)
     hm, M, b = _heatmaps(detector, image, box)
@@ -214,7 +213,7 @@ def load_front_end(model_dir: str | Path) -> tuple[PartDetector, Any]:
     Raises ``PartDetectorCheckpointError`` for a bad detector file and ValueError naming
     ``pictorial.npz`` when it is missing or unreadable.
     """
-    from .pictorial import PictorialModel
+    from pipeline.selfocc.pictorial import PictorialModel
 
     d = Path(model_dir)
     detector = load_part_detector(d / "part_detector.pt")
@@ -246,8 +245,7 @@ def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
     from tqdm import tqdm
 
     from pipeline.data import PoseDataset
-
-    from .pck import group_pck, pck
+    from pipeline.selfocc.pck import group_pck, pck
 
     detector, pictorial = load_front_end(model_dir)
     ds = PoseDataset(data, joint_set="humaneva15", load_images=True)

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .data import N_VIEWS, relative_view_rotation, view_world_to_camera
+from pipeline.selfocc.data import N_VIEWS, relative_view_rotation, view_world_to_camera
 
 # --------------------------------------------------------------------------- kinematic limits
 

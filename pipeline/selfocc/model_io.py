@@ -46,11 +46,10 @@ from typing import Any
 import numpy as np
 
 from datagen.atomic import atomic_write, atomic_write_json
-
-from .lift import BoneAngleLimits
-from .stage3d import SelfOcc3D, SelfOcc3DConfig
-from .twin_gp import CascadedTGP, TwinGP
-from .view_classifier import GaussianMixture, ViewClassifier
+from pipeline.selfocc.lift import BoneAngleLimits
+from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig
+from pipeline.selfocc.twin_gp import CascadedTGP, TwinGP
+from pipeline.selfocc.view_classifier import GaussianMixture, ViewClassifier
 
 #: Value of the JSON ``format`` field.
 FORMAT = "posesynth-selfocc-stage3d"

@@ -699,7 +699,7 @@ def fit_pictorial_model(pool: _Pool, config: PartDetectorConfig, flip_perm: Sequ
 
 
 if __name__ == "__main__":  # python -m pipeline.selfocc.part_detector train|pck ...
-    from .part_detector_cli import main  # pck runs the front ends, which import this module
+    from pipeline.selfocc.part_detector_cli import main  # pck runs the front ends, which import this module
 
     raise SystemExit(main())
 

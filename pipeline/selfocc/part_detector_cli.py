@@ -19,9 +19,8 @@ from pathlib import Path
 import torch
 
 from datagen.atomic import atomic_write_json
-
-from . import part_detector
-from .part_detector import train_part_detector
+from pipeline.selfocc import part_detector
+from pipeline.selfocc.part_detector import train_part_detector
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

@@ -21,10 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from datagen.atomic import atomic_write_text
-
-from .frontend import evaluate_front_ends
-from .pck import GROUPS, pck_table_markdown
-from .photos import _front_end, evaluate_photos, load_coco, load_mpii, pck_rows
+from pipeline.selfocc.frontend import evaluate_front_ends
+from pipeline.selfocc.pck import GROUPS, pck_table_markdown
+from pipeline.selfocc.photos import _front_end, evaluate_photos, load_coco, load_mpii, pck_rows
 
 FRONT_ENDS = ("parts", "parts+selfocc", "mediapipe")
 

@@ -31,11 +31,10 @@ from typing import Any
 import numpy as np
 
 from datagen.cameras import CameraModel, Pinhole, from_dict
-
-from . import data
-from .lift import BoneAngleLimits, LiftResult, centred_pixels, lift, mpjpe, procrustes_align
-from .twin_gp import CascadedTGP
-from .view_classifier import ViewClassifier, circular_view_error
+from pipeline.selfocc import data
+from pipeline.selfocc.lift import BoneAngleLimits, LiftResult, centred_pixels, lift, mpjpe, procrustes_align
+from pipeline.selfocc.twin_gp import CascadedTGP
+from pipeline.selfocc.view_classifier import ViewClassifier, circular_view_error
 
 
 @dataclass

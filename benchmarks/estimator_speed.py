@@ -54,7 +54,7 @@ def main() -> int:
             print(f"pictorial: 15 maps of {size}x{size}, method={method}: {wall * 1e3:.2f} ms wall, "
                   f"{cpu * 1e3:.2f} ms CPU per inference")
 
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
     from pipeline.selfocc import data
     from pipeline.selfocc.model_io import load_stage3d
 

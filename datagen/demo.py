@@ -231,7 +231,7 @@ def checkpoint_problem(estimator: str, given: Path | None) -> tuple[Path | None,
     """(checkpoint to pass, or None to let the CLI use its default; why it cannot run, or None)."""
     if given is not None:
         return (given, None) if given.exists() else (None, f"checkpoint {given} not found")
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     default = default_checkpoint(estimator)
     if not default.exists():
@@ -244,7 +244,7 @@ def _label_joints(root: Path, index: int, names: list[str], cache: dict) -> tupl
                                                                                  np.ndarray] | None:
     """The label of sample ``index`` in the estimate's joint set (pipeline.data.PoseDataset does the mapping):
     (joints_2d (J, 2) px, joints_3d_cam (J, 3) m, visibility (J,)) in the order of ``names``; None if no set fits."""
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
 
     for joint_set in JOINT_SETS:
         key = (str(root), joint_set)

@@ -3,7 +3,7 @@
 Each estimator brings its own options; ``python -m pipeline train --estimator fisheye -h``
 lists them. Estimator B (``fisheye``, paper B) is :mod:`pipeline.fisheye`; estimator A
 (``selfocc``, paper A) is :mod:`pipeline.selfocc`. Without ``--checkpoint`` both use the
-shipped models (:mod:`pipeline.models`).
+shipped models (:mod:`pipeline.common.models`).
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ from datagen.dataset_io import (
 )
 from datagen.mocap import canonical_joints
 from datagen.paths import REPO_ROOT
-from pipeline.data import PoseDataset, split_by_clip
+from pipeline.common.dataset import PoseDataset, split_by_clip
 from tests.fixtures_dataset import CLIPS, make_synthetic_dataset, tiny_sample
 
 N = 6

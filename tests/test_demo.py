@@ -51,7 +51,7 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
     from datagen.estimate_file import read_estimate
     from datagen.geometry import invert_rigid
     from datagen.mocap import load_target
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     out = tmp_path / "demo"
     fisheye = _untrained_fisheye_checkpoint(tmp_path / "fe.pt")

@@ -565,7 +565,7 @@ def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> No
 def test_sample_to_input_keeps_projection_exact(tmp_path: Path) -> None:
     """A dataset sample letterboxed to the model input: its 3D joints through the scaled lens land on its 2D joints."""
     from datagen.cameras import KannalaBrandt
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
     from pipeline.fisheye.estimate import sample_to_input
     from tests.fixtures_dataset import make_synthetic_dataset
 

@@ -401,7 +401,7 @@ def test_cli_evaluate_writes_the_report(cli_model, tmp_path) -> None:
     table = {r["setting"]: r for r in csv.DictReader(io.StringIO((rep / "results.csv").read_text()))}
     assert int(table["mocap_gt2d"]["n"]) == 8 and int(table["render_gt2d"]["n"]) == 2
     # the render row recomputed here from the dataset's labels
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
 
     model = load_stage3d(model_dir)
     pd = PoseDataset(ds, joint_set="humaneva15", load_images=False)
@@ -428,7 +428,7 @@ def test_cli_evaluate_writes_the_report(cli_model, tmp_path) -> None:
 
 
 def _label_and_image(tmp_path: Path) -> tuple[Path, dict, np.ndarray, np.ndarray]:
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
     from tests.fixtures_dataset import make_synthetic_dataset
 
     ds = make_synthetic_dataset(tmp_path / "ds", n=1, seed=2)  # sample 0: external pinhole
@@ -456,7 +456,7 @@ def test_estimate_on_a_rendered_image_with_label_joints(cli_model, tmp_path) -> 
 
 def test_estimate_on_a_rendered_image_with_the_part_detector(cli_model, tmp_path) -> None:
     """The shipped part detector when there is one, else one trained here for 1 step by ``train --detector-data``."""
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     try:
         from pipeline.selfocc import frontend, part_detector  # noqa: F401

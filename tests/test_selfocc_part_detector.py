@@ -18,7 +18,7 @@ import torch
 
 from datagen.dataset_io import DatasetError
 from datagen.mocap import load_target
-from pipeline.data import PoseDataset
+from pipeline.common.dataset import PoseDataset
 from pipeline.fisheye.losses import heatmap_targets
 from pipeline.fisheye.model import ResNet, heatmap_to_pixels
 from pipeline.selfocc.frontend import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps

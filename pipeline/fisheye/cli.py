@@ -85,7 +85,7 @@ def _pose_dataset(root: str, test_clips: Sequence[str] | None, split: str, image
     """The dataset (xR-EgoPose 16 joints), letterboxed to ``image_size`` (the model input) when given."""
     from functools import partial
 
-    from pipeline.data import PoseDataset, split_by_clip
+    from pipeline.common.dataset import PoseDataset, split_by_clip
     from pipeline.fisheye.estimate import sample_to_input
 
     transform = partial(sample_to_input, image_size=tuple(image_size)) if image_size is not None else None
@@ -130,7 +130,7 @@ def _checkpoint(path: Path | None) -> Path:
     """``--checkpoint``, or the shipped model (FileNotFoundError naming it when it is not there)."""
     if path is not None:
         return path
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     default = default_checkpoint("fisheye")
     if not default.is_file():
@@ -141,7 +141,7 @@ def _checkpoint(path: Path | None) -> Path:
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``evaluate``."""
     p.add_argument("--checkpoint", type=Path, default=None,
-                   help="checkpoint (default: the shipped model, pipeline.models.default_checkpoint('fisheye'))")
+                   help="checkpoint (default: the shipped model, pipeline.common.models.default_checkpoint('fisheye'))")
     p.add_argument("--data", required=True,
                    help=f"'{MOCAP}' (held-out mocap pairs; 2D ground truth as input) or a dataset folder")
     p.add_argument("--test-clips", nargs="*", default=None,
@@ -187,7 +187,7 @@ def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``estimate``."""
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="a full-model checkpoint (default: the shipped model, "
-                        "pipeline.models.default_checkpoint('fisheye'))")
+                        "pipeline.common.models.default_checkpoint('fisheye'))")
     p.add_argument("--image", required=True, type=input_file,
                    help="input image (PNG/JPEG; a relative path not found here is looked up in the data directory)")
     p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")

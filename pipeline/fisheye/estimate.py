@@ -56,7 +56,8 @@ def letterbox(rgb: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, float
 
 
 def sample_to_input(sample: dict[str, Any], image_size: tuple[int, int]) -> dict[str, Any]:
-    """A :class:`pipeline.data.PoseDataset` sample letterboxed to the network input (``PoseDataset(transform=...)``).
+    """A :class:`pipeline.common.dataset.PoseDataset` sample letterboxed to the network input
+    (``PoseDataset(transform=...)``).
 
     The image goes through :func:`letterbox`; ``joints_2d``, ``intrinsics`` (fx, fy, cx, cy) and
     ``image_size`` follow the same mapping; 3D labels and distortion are unchanged.

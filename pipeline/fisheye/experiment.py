@@ -153,7 +153,7 @@ def load_pool(root: str | Path, size: int, progress: bool = True) -> dict[str, A
 
     Joints are xR-EgoPose 16; ``category`` is the CMU index description of the sample's clip.
     """
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
 
     ds = PoseDataset(root, joint_set="xr_egopose16", load_images=True, load_mask=True)
     if len(ds) == 0:
@@ -607,7 +607,7 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI of :func:`run`."""
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     p = argparse.ArgumentParser(prog="python -m pipeline.fisheye.experiment", description=__doc__.split("\n")[0])
     p.add_argument("--train", type=Path, required=True, help="training renders (pipeline/fisheye/datasets/train.toml)")

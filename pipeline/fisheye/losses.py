@@ -38,7 +38,7 @@ from typing import Any
 import torch
 
 from datagen.cameras import kannala_brandt_project
-from pipeline.checkpoint_files import reject_unknown_fields
+from pipeline.common.checkpoints import reject_unknown_fields
 from pipeline.fisheye.model import CalibrationParameterisation
 
 #: Loss kinds of the auto-calibration loss.

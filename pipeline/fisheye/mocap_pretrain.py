@@ -1,7 +1,7 @@
 """Training pairs for the lifting + calibration part, made from CMU mocap without rendering.
 
     pairs = MocapPairs(split="train", length=1_000_000, seed=0)
-    sample = pairs[17]                 # same dict keys as pipeline.data.PoseDataset (no image)
+    sample = pairs[17]                 # same dict keys as pipeline.common.dataset.PoseDataset (no image)
     batch = pairs.batch(range(0, 64))  # stacked (64, ...) tensors, fast path for training
 
 For each sample index (deterministic: everything is drawn from ``sample_seed(seed, index)``):
@@ -165,7 +165,7 @@ class MocapPairs(Dataset):
         joint_set: target skeleton of the joints.
         data_root: base of relative globs (default: the data directory).
 
-    Samples are dicts with the keys of :class:`pipeline.data.PoseDataset` minus the image:
+    Samples are dicts with the keys of :class:`pipeline.common.dataset.PoseDataset` minus the image:
     ``id`` (str), ``joints_2d`` (J, 2) float32 pixels, ``joints_3d_cam`` (J, 3) float32 metres
     (OpenCV camera frame), ``visibility`` (J,) int64 (0 or 2), ``intrinsics`` (8,) float32 [fx, fy,
     cx, cy, k1, k2, k3, k4], ``world_to_camera`` (4, 4) float32, ``image_size`` (2,) int64 (W, H),

@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from datagen.cameras import CameraModelError, FisheyeSampler, check_monotonic, equidistant_focal
-from pipeline.checkpoint_files import reject_unknown_fields
+from pipeline.common.checkpoints import reject_unknown_fields
 
 #: Order of the calibration vector ``calib`` (B, 5).
 CALIB_NAMES = ("f", "cx", "cy", "k1", "k2")

@@ -6,7 +6,7 @@
     model, ckpt = load_model("runs/lift.pt")
     print(evaluate(model, MocapPairs("test", length=4096).batches(256))["mpjpe_mm"])
 
-A batch is a dict like :class:`pipeline.data.PoseDataset`'s collated samples: ``joints_2d`` (B, J, 2)
+A batch is a dict like :class:`pipeline.common.dataset.PoseDataset`'s collated samples: ``joints_2d`` (B, J, 2)
 pixels of the network input image, ``visibility`` (B, J), ``joints_3d_cam`` (B, J, 3) metres (OpenCV
 camera frame), ``intrinsics`` (B, 8), ``image_size`` (B, 2) (W, H), ``id`` (B strings), plus ``image``
 (B, 3, H, W) in [0, 1] for the full model and optionally ``has_3d`` (B,) bools.
@@ -39,7 +39,7 @@ from tqdm import tqdm
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
 from datagen.sampling import sample_seed
-from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
+from pipeline.common.checkpoints import read_checkpoint_pair, reject_unknown_fields
 from pipeline.fisheye.losses import LossWeights, project_with_calib, total_loss
 from pipeline.fisheye.model import (
     CALIB_NAMES,
@@ -248,7 +248,7 @@ class StepLoader:
     Asking for consecutive steps streams from one loader; any other step (a resume) starts a new
     one there, so the batches of a step never depend on where a run started. Use it for
     :class:`~pipeline.fisheye.mocap_pretrain.MocapPairs` (``shuffle=False``: every index is already
-    an independent draw) and for :class:`pipeline.data.PoseDataset` (``shuffle=True``).
+    an independent draw) and for :class:`pipeline.common.dataset.PoseDataset` (``shuffle=True``).
     """
 
     def __init__(self, dataset: torch.utils.data.Dataset, batch_size: int, num_workers: int = 0,

@@ -35,7 +35,7 @@ import numpy as np
 
 from datagen.atomic import read_json
 from datagen.paths import input_file
-from pipeline.models import default_checkpoint
+from pipeline.common.models import default_checkpoint
 from pipeline.selfocc import data
 from pipeline.selfocc.frontend_types import FRONT_ENDS, NUM_JOINTS
 from pipeline.selfocc.model_io import ModelFileError, load_stage3d, model_files, save_stage3d, stage3d_matches

@@ -261,12 +261,12 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
     """The rendered dataset at ``root`` with ground-truth 2D and through each front end; also notes.
 
     Only pinhole samples are used (the 3D stage needs a pinhole camera). The ground truth is the
-    label's 3D joints in the camera frame mapped to HumanEva-15 by :class:`pipeline.data.PoseDataset`.
+    label's 3D joints in the camera frame mapped to HumanEva-15 by :class:`pipeline.common.dataset.PoseDataset`.
     ``front_end_dir``: folder with the part detector and pictorial model
     (:func:`pipeline.selfocc.frontend.load_front_end`). Returns the results and notes (front
     ends skipped and why).
     """
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
 
     ds = PoseDataset(root, joint_set=data.JOINT_SET, load_images=bool(front_ends))
     if list(ds.joint_names) != list(model.joint_names_):

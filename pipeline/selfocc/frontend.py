@@ -244,7 +244,7 @@ def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
     """
     from tqdm import tqdm
 
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
     from pipeline.selfocc.pck import group_pck, pck
 
     detector, pictorial = load_front_end(model_dir)

@@ -61,7 +61,7 @@ from tqdm import tqdm
 
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
-from pipeline.checkpoint_files import read_checkpoint_pair, reject_unknown_fields
+from pipeline.common.checkpoints import read_checkpoint_pair, reject_unknown_fields
 from pipeline.fisheye.losses import heatmap_loss, heatmap_targets
 from pipeline.fisheye.model import ResNet, deconv_head
 
@@ -351,7 +351,7 @@ class _Pool:
 
 
 def _load_pool(dataset_dirs: Sequence[str | Path], joint_set: str) -> _Pool:
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
 
     images, joints, vis, ids, roots = [], [], [], [], []
     skipped = 0

@@ -92,7 +92,7 @@ def run(data: Path, model_dir: Path, report: Path, front_ends: Sequence[str] = F
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI of :func:`run`."""
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     ap = argparse.ArgumentParser(prog="python -m pipeline.selfocc.pck_report", description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="rendered test set (pipeline/selfocc/datasets/test.toml)")

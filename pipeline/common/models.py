@@ -1,6 +1,6 @@
 """Where the trained models that ship with PoseSynth live, and how the CLIs find them.
 
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
     default_checkpoint("fisheye")   # models/fisheye/fisheye_r18.pt (+ .json next to it)
     default_checkpoint("selfocc")   # models/selfocc/ (a folder: 3D stage, part detector, pictorial model)
 
@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 #: The repository's ``models`` folder (committed, small trained models).
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 #: Default checkpoint of each estimator, relative to the models folder.
 DEFAULT_CHECKPOINTS = {

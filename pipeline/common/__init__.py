@@ -1,0 +1,1 @@
+"""Code both estimators share: dataset reader, checkpoints, shipped-model paths, networks, heatmaps, metrics."""

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from datagen import mocap
 from datagen.paths import data_path
-from pipeline.selfocc.pictorial import PictorialModel, humaneva15_tree, infer
+from pipeline.selfocc.front_end.pictorial import PictorialModel, humaneva15_tree, infer
 
 
 def timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
@@ -55,8 +55,8 @@ def main() -> int:
                   f"{cpu * 1e3:.2f} ms CPU per inference")
 
     from pipeline.common.models import default_checkpoint
-    from pipeline.selfocc import data
-    from pipeline.selfocc.model_io import load_stage3d
+    from pipeline.selfocc.stage3d import data
+    from pipeline.selfocc.stage3d.model_io import load_stage3d
 
     stage = load_stage3d(default_checkpoint("selfocc"))
     _, held = data.split_clips(data.discover_clips())

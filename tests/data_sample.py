@@ -7,7 +7,7 @@ these fixed lists instead.
 
 from __future__ import annotations
 
-from pipeline.selfocc import data
+from pipeline.selfocc.stage3d import data
 
 #: CMU training clips of estimator A's tests (the 14 non-held-out takes of the first data round).
 SELFOCC_TRAIN_CLIPS: tuple[str, ...] = (

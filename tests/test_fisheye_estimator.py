@@ -17,7 +17,7 @@ from datagen import mocap
 from datagen.cameras import KannalaBrandt, equidistant_focal, from_dict
 from datagen.estimate_file import validate_estimate
 from datagen.paths import data_dir
-from pipeline.fisheye.cli import main as cli_main
+from pipeline.cli.fisheye import main as cli_main
 from pipeline.fisheye.estimate import estimate_image, letterbox
 from pipeline.fisheye.losses import (
     LossWeights,

@@ -298,8 +298,9 @@ def test_graph_builder_finds_known_edges() -> None:
     assert len(g.modules) > 50 and sum(map(len, edges.values())) > 100
     assert "datagen.config" in edges["datagen.generate"]  # from .config import ...
     assert "datagen.mocap.bvh" in edges["datagen.mocap"]  # from .bvh import ... in a package __init__
-    assert "datagen.atomic" in edges["pipeline.selfocc.part_detector"]  # absolute from-import
-    assert "pipeline.selfocc.pictorial" in edges["pipeline.selfocc.frontend"]  # lazy, inside a function
+    assert "datagen.atomic" in edges["pipeline.selfocc.front_end.part_detector"]  # absolute from-import
+    # lazy, inside a function:
+    assert "pipeline.selfocc.front_end.pictorial" in edges["pipeline.selfocc.front_end.detect"]
     assert "datagen.blender.compat" in edges["datagen.blender.retarget"]  # from . import compat / .compat
     assert "addon.operators" in edges["addon"]  # from . import operators, panels, ...
     # a Blender import is seen, with its line

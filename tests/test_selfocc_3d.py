@@ -22,10 +22,10 @@ import pytest
 from scipy.optimize import check_grad
 from scipy.stats import multivariate_normal
 
-from pipeline.selfocc import data, lift
-from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig, evaluate
-from pipeline.selfocc.twin_gp import CascadedTGP, TwinGP, gaussian_kernel, tgp_objective
-from pipeline.selfocc.view_classifier import GaussianMixture, ViewClassifier, circular_view_error
+from pipeline.selfocc.stage3d import data, lift
+from pipeline.selfocc.stage3d.estimator import SelfOcc3D, SelfOcc3DConfig, evaluate
+from pipeline.selfocc.stage3d.twin_gp import CascadedTGP, TwinGP, gaussian_kernel, tgp_objective
+from pipeline.selfocc.stage3d.view_classifier import GaussianMixture, ViewClassifier, circular_view_error
 from tests.data_sample import selfocc_clips
 
 # --------------------------------------------------------------------------- shared small data sets

@@ -30,13 +30,13 @@ import pytest
 
 from datagen.estimate_file import read_estimate
 from datagen.rigs import external_camera
-from pipeline.__main__ import main as pipeline_main
-from pipeline.selfocc import data
-from pipeline.selfocc.cli import DEFAULT_HFOV_DEG, default_camera
-from pipeline.selfocc.evaluate import view_azimuth_deg, view_class_of_azimuth
-from pipeline.selfocc.lift import mpjpe, procrustes_align
-from pipeline.selfocc.model_io import ModelFileError, load_stage3d, model_files, save_stage3d
-from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig
+from pipeline.cli.main import main as pipeline_main
+from pipeline.selfocc.estimate import DEFAULT_HFOV_DEG, default_camera
+from pipeline.selfocc.evaluation.evaluate import view_azimuth_deg, view_class_of_azimuth
+from pipeline.selfocc.stage3d import data
+from pipeline.selfocc.stage3d.estimator import SelfOcc3D, SelfOcc3DConfig
+from pipeline.selfocc.stage3d.lift import mpjpe, procrustes_align
+from pipeline.selfocc.stage3d.model_io import ModelFileError, load_stage3d, model_files, save_stage3d
 from tests.data_sample import SELFOCC_TRAIN_CLIPS, selfocc_clips
 
 TINY = ["--frames-per-clip", "10", "--components", "4", "--clips", *SELFOCC_TRAIN_CLIPS, "--seed", "0"]
@@ -459,7 +459,7 @@ def test_estimate_on_a_rendered_image_with_the_part_detector(cli_model, tmp_path
     from pipeline.common.models import default_checkpoint
 
     try:
-        from pipeline.selfocc import frontend, part_detector  # noqa: F401
+        from pipeline.selfocc.front_end import detect, part_detector  # noqa: F401
     except ImportError as exc:
         pytest.skip(f"the part-detector front end is not importable: {exc}")
     model_dir, _ = cli_model

@@ -1,4 +1,4 @@
-"""Estimator A's part detector and 2D front end (pipeline.selfocc.part_detector, pipeline.selfocc.frontend).
+"""Estimator A's part detector and 2D front end (pipeline.selfocc.front_end.part_detector and .detect).
 
 Runs on the Blender-free fake dataset of ``tests/fixtures_dataset.py`` (real on-disk format). The
 training tests use a reduced architecture (64 x 64 crops, 32 deconvolution channels) so that 30
@@ -21,9 +21,8 @@ from datagen.mocap import load_target
 from pipeline.common.dataset import PoseDataset
 from pipeline.fisheye.losses import heatmap_targets
 from pipeline.fisheye.model import ResNet, heatmap_to_pixels
-from pipeline.selfocc.frontend import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps
-from pipeline.selfocc.frontend_types import Detection2D
-from pipeline.selfocc.part_detector import (
+from pipeline.selfocc.front_end.detect import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps
+from pipeline.selfocc.front_end.part_detector import (
     NO_AUGMENT,
     Augment,
     PartDetector,
@@ -45,7 +44,8 @@ from pipeline.selfocc.part_detector import (
     train_part_detector,
     warp_crop,
 )
-from pipeline.selfocc.pictorial import infer
+from pipeline.selfocc.front_end.pictorial import infer
+from pipeline.selfocc.front_end.types import Detection2D
 from tests.fixtures_dataset import make_synthetic_dataset
 
 SMALL = PartDetectorConfig(input_size=64, stages=2, deconv_layers=1, deconv_channels=32)  # 16 x 16 maps, 4 px cells

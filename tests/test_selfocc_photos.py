@@ -18,9 +18,9 @@ import pytest
 
 from datagen import mocap
 from datagen.paths import REPO_ROOT, data_path
-from pipeline.selfocc.frontend_types import Detection2D
-from pipeline.selfocc.pck import HUMANEVA15, group_pck, pck, pck_table_markdown, write_pck_csv
-from pipeline.selfocc.photos import evaluate_photos, load_coco, load_mpii, pck_rows, read_rgb
+from pipeline.selfocc.evaluation.pck_tables import HUMANEVA15, group_pck, pck, pck_table_markdown, write_pck_csv
+from pipeline.selfocc.evaluation.photos import evaluate_photos, load_coco, load_mpii, pck_rows, read_rgb
+from pipeline.selfocc.front_end.types import Detection2D
 
 J = {name: i for i, name in enumerate(HUMANEVA15)}
 
@@ -235,7 +235,7 @@ def test_evaluate_photos_oracle_and_none_detectors():
 
 
 def test_datagen_and_photos_do_not_import_mediapipe():
-    code = ("import sys, datagen, pipeline.selfocc.photos, pipeline.selfocc.mediapipe_frontend; "
+    code = ("import sys, datagen, pipeline.selfocc.evaluation.photos, pipeline.selfocc.front_end.mediapipe_pose; "
             "assert 'mediapipe' not in sys.modules, 'mediapipe imported eagerly'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO_ROOT, timeout=60)
 
@@ -254,7 +254,7 @@ needs_mp = pytest.mark.skipif(not HAVE_MP, reason="mediapipe is not importable (
 
 @needs_mp
 def test_mediapipe_blank_image_is_none():
-    from pipeline.selfocc.mediapipe_frontend import detect_mediapipe
+    from pipeline.selfocc.front_end.mediapipe_pose import detect_mediapipe
 
     assert detect_mediapipe(np.zeros((480, 640, 3), np.uint8)) is None
     assert detect_mediapipe(np.full((300, 300, 3), 128, np.uint8), box=(50, 50, 250, 250)) is None
@@ -269,7 +269,7 @@ def test_mediapipe_blank_image_is_none():
     ("mpii", 1, 0.85),
 ])
 def test_mediapipe_on_real_person(source, person_id, min_pck):
-    from pipeline.selfocc.mediapipe_frontend import detect_mediapipe
+    from pipeline.selfocc.front_end.mediapipe_pose import detect_mediapipe
 
     persons = load_coco() if source == "coco" else load_mpii()
     p = next(q for q in persons if q.person_id == person_id)

@@ -1,4 +1,4 @@
-"""Pictorial-structure inference with paper A's self-occlusion step (pipeline/selfocc/pictorial.py).
+"""Pictorial-structure inference with paper A's self-occlusion step (pipeline/selfocc/front_end/pictorial.py).
 
 Oracles:
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.selfocc.pictorial import (
+from pipeline.selfocc.front_end.pictorial import (
     PictorialModel,
     generalized_distance_transform,
     humaneva15_tree,

@@ -1,7 +1,7 @@
 """Reading a checkpoint pair, ``NAME.pt`` (tensors and plain values) + ``NAME.json`` (metadata), safely.
 
 Both estimators' torch models are stored this way (:mod:`pipeline.fisheye.train`,
-:mod:`pipeline.selfocc.part_detector`). The ``.pt`` is read with ``torch.load(weights_only=True)``
+:mod:`pipeline.selfocc.front_end.part_detector`). The ``.pt`` is read with ``torch.load(weights_only=True)``
 (no code from the file runs); every problem raises the caller's error class with a message that
 names the file: missing files, unreadable JSON, a wrong ``format``, a truncated or corrupt ``.pt``,
 missing keys, an unsupported ``version``.

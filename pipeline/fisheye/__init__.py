@@ -16,7 +16,7 @@ Modules:
   mocap without rendering, for pre-training the lifting + calibration part.
 * :mod:`pipeline.fisheye.train` — training step and loop, checkpoints, MPJPE evaluation.
 * :mod:`pipeline.fisheye.estimate` — one image -> estimate-file dict (DESIGN.md "Estimate file").
-* :mod:`pipeline.fisheye.cli` — ``train`` / ``evaluate`` / ``estimate`` argument parsers and runners
+* :mod:`pipeline.cli.fisheye` — ``train`` / ``evaluate`` / ``estimate`` argument parsers and runners
   (``python -m pipeline.fisheye ...``; reusable by ``python -m pipeline``).
 
 Frames and units everywhere: 3D in metres in the OpenCV camera frame (x right, y down, z forward);

@@ -1,10 +1,10 @@
-"""``python -m pipeline.fisheye {train,evaluate,estimate} ...`` (see :mod:`pipeline.fisheye.cli`)."""
+"""``python -m pipeline.fisheye {train,evaluate,estimate} ...`` (see :mod:`pipeline.cli.fisheye`)."""
 
 from __future__ import annotations
 
 import sys
 
-from pipeline.fisheye.cli import main
-
 if __name__ == "__main__":
+    from pipeline.cli.fisheye import main
+
     sys.exit(main())

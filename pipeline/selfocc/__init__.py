@@ -3,31 +3,32 @@
 Paper: ``papers/A_selfocclusion_monocular_3d_pose.md``. The 2D front end (section 3.1: part
 score maps, tree pictorial structures, the self-occlusion step; or MediaPipe) and the bpy-free
 3D stage (sections 3.2 and 3.3). ``python -m pipeline train|evaluate|estimate --estimator
-selfocc`` (:mod:`pipeline.selfocc.cli`); the choices are written down in
+selfocc`` (:mod:`pipeline.cli.selfocc`); the choices are written down in
 ``docs/selfocc_estimator.md``.
 
 Modules of the 2D front end:
 
-* :mod:`pipeline.selfocc.part_detector` — torch part heatmaps on person crops, trained on
+* :mod:`pipeline.selfocc.front_end.part_detector` — torch part heatmaps on person crops, trained on
   PoseSynth external renders; crops and boxes.
-* :mod:`pipeline.selfocc.pictorial` — generalised distance transforms, max-sum over the
+* :mod:`pipeline.selfocc.front_end.pictorial` — generalised distance transforms, max-sum over the
   HumanEva-15 tree, paper A's self-occlusion step.
-* :mod:`pipeline.selfocc.frontend` — ``detect_2d`` (front ends ``parts``, ``parts+selfocc``,
-  ``mediapipe``); :mod:`pipeline.selfocc.mediapipe_frontend`; :mod:`pipeline.selfocc.frontend_types`.
-* :mod:`pipeline.selfocc.photos`, :mod:`pipeline.selfocc.pck` — COCO / MPII photos, PCK tables.
+* :mod:`pipeline.selfocc.front_end.detect` — ``detect_2d`` (front ends ``parts``, ``parts+selfocc``,
+  ``mediapipe``); :mod:`pipeline.selfocc.front_end.mediapipe_pose`; :mod:`pipeline.selfocc.front_end.types`.
+* :mod:`pipeline.selfocc.evaluation.photos`, :mod:`pipeline.selfocc.evaluation.pck_tables` — COCO / MPII photos,
+  PCK tables.
 
 Modules of the 3D stage:
 
-* :mod:`pipeline.selfocc.data` — CMU poses in 16 views, pinhole projection, normalised polar
+* :mod:`pipeline.selfocc.stage3d.data` — CMU poses in 16 views, pinhole projection, normalised polar
   2D skeletons (section 3.2.1), held-out clips.
-* :mod:`pipeline.selfocc.view_classifier` — GMM per view class fitted by EM, maximum
+* :mod:`pipeline.selfocc.stage3d.view_classifier` — GMM per view class fitted by EM, maximum
   likelihood view of an input skeleton (section 3.2.3).
-* :mod:`pipeline.selfocc.twin_gp` — Twin Gaussian Process regression and the cascade that
+* :mod:`pipeline.selfocc.stage3d.twin_gp` — Twin Gaussian Process regression and the cascade that
   synthesises the other views (section 3.2.2, Algorithm 1).
-* :mod:`pipeline.selfocc.lift` — 3D lifting with known intrinsics, bone-angle limits,
+* :mod:`pipeline.selfocc.stage3d.lift` — 3D lifting with known intrinsics, bone-angle limits,
   factorisation over the initial and synthetic views, sign borrowing (section 3.3).
 * :mod:`pipeline.selfocc.stage3d` — the whole 3D stage: :class:`SelfOcc3D` (fit on a
-  :class:`~pipeline.selfocc.data.ViewSet`, ``estimate`` one 2D pose), evaluation and timing
+  :class:`~pipeline.selfocc.stage3d.data.ViewSet`, ``estimate`` one 2D pose), evaluation and timing
   (``python -m pipeline.selfocc.stage3d``).
 
 Frames and units: 3D in metres in the OpenCV camera frame (x right, y down, z forward); 2D in

@@ -87,7 +87,7 @@ rounded and clipped to the map; otherwise its children pull too) and it is flagg
 Usage::
 
     import numpy as np
-    from pipeline.selfocc.pictorial import PictorialModel, infer
+    from pipeline.selfocc.front_end.pictorial import PictorialModel, infer
 
     model = PictorialModel.fit(train_joints_cells)       # (N, 15, 2) cells, HumanEva-15 order
     np.savez("ps_model.npz", **model.to_arrays())

@@ -3,8 +3,8 @@
     python -m pipeline.selfocc.part_detector train --data out/selfocc_train --out models/selfocc/part_detector.pt
     python -m pipeline.selfocc.part_detector pck --model-dir models/selfocc --data out/selfocc_test
 
-A module of its own because ``pck`` evaluates the front ends (:mod:`pipeline.selfocc.frontend`),
-which are built on :mod:`pipeline.selfocc.part_detector`: the detector module does not import
+A module of its own because ``pck`` evaluates the front ends (:mod:`pipeline.selfocc.front_end.detect`),
+which are built on :mod:`pipeline.selfocc.front_end.part_detector`: the detector module does not import
 them back; its ``__main__`` block only hands over to :func:`main`.
 """
 
@@ -19,8 +19,8 @@ from pathlib import Path
 import torch
 
 from datagen.atomic import atomic_write_json
-from pipeline.selfocc import part_detector
-from pipeline.selfocc.part_detector import train_part_detector
+from pipeline.selfocc.front_end import part_detector
+from pipeline.selfocc.front_end.part_detector import train_part_detector
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -35,7 +35,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_pck(args: argparse.Namespace) -> int:
-    from pipeline.selfocc.frontend import evaluate_front_ends
+    from pipeline.selfocc.evaluation.front_ends import evaluate_front_ends
 
     result = evaluate_front_ends(Path(args.model_dir), Path(args.data), alpha=args.alpha,
                                  front_ends=args.front_ends, progress=not args.no_progress)

@@ -20,7 +20,7 @@ Mapping of the 33 BlazePose landmarks to HumanEva-15 (``datagen/skeletons/humane
   the skull sits on the spine, at about ear height and on the head's mid-line. The midpoint
   of the ears is at that height and on that line whatever the head's yaw (in profile both ears
   project near it). The nose would sit in front of it and the head top above it.
-  The same choice is made for the COCO labels (:mod:`pipeline.selfocc.photos`).
+  The same choice is made for the COCO labels (:mod:`pipeline.selfocc.evaluation.photos`).
 
 Pixels: OpenCV convention of the full input image ((0, 0) = centre of the top-left pixel).
 MediaPipe's normalised landmark (x, y) spans the image edges ([0, 1] from the left edge of
@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.selfocc.frontend_types import Detection2D
+from pipeline.selfocc.front_end.types import Detection2D
 
 #: BlazePose landmark indices, per HumanEva-15 joint: one index, or two whose midpoint is used.
 BLAZEPOSE_TO_HUMANEVA15: tuple[tuple[int, ...], ...] = (

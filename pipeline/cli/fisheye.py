@@ -6,7 +6,7 @@
     python -m pipeline.fisheye evaluate --checkpoint runs/full.pt --data out/ego_test
     python -m pipeline.fisheye estimate --checkpoint runs/full.pt --image ego.png --out ego.estimate.json
 
-``pipeline/__main__.py`` can reuse :func:`add_train_arguments` / :func:`run_train` (and the
+``pipeline/cli/main.py`` can reuse :func:`add_train_arguments` / :func:`run_train` (and the
 evaluate / estimate pairs) on its own subparsers. Every ``run_*`` returns a process exit code and
 prints errors as one line (no traceback) for bad input: a missing dataset, an unreadable or
 mismatched checkpoint, an image of the wrong size.

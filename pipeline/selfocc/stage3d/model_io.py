@@ -1,6 +1,6 @@
-"""Safe model files of estimator A's 3D stage: a fitted :class:`~pipeline.selfocc.stage3d.SelfOcc3D` on disk.
+"""Safe model files of estimator A's 3D stage: a fitted :class:`~pipeline.selfocc.stage3d.estimator.SelfOcc3D` on disk.
 
-    from pipeline.selfocc.model_io import save_stage3d, load_stage3d
+    from pipeline.selfocc.stage3d.model_io import save_stage3d, load_stage3d
     save_stage3d(model, "models/selfocc", training={"clips": [...], "frames_per_clip": 100, "seed": 0})
     model = load_stage3d("models/selfocc")          # estimates identical to the saved model's
 
@@ -20,7 +20,7 @@ Two files in the model folder, each written atomically (temporary file + rename)
   ``[view, direction, input table, output table]``, ``tgp_widths (M, 2)`` (input, output kernel
   widths, feature units), ``tgp_x_mean (M, D)``, ``tgp_y_mean (M, D)``, ``tgp_ridge_W (M, D, D)``.
 
-* ``stage3d.json`` — ``format``, ``version``, the :class:`~pipeline.selfocc.stage3d.SelfOcc3DConfig`,
+* ``stage3d.json`` — ``format``, ``version``, the :class:`~pipeline.selfocc.stage3d.estimator.SelfOcc3DConfig`,
   ``joint_names``, the twin GPs' hyperparameters, the route, ``sizes`` (the numbers above),
   ``training`` (clips, frames per clip, seed, ... as given by the trainer), ``npz_file`` and
   ``npz_sha256`` (SHA-256 of the npz), ``created`` (UTC).
@@ -46,10 +46,10 @@ from typing import Any
 import numpy as np
 
 from datagen.atomic import atomic_write, atomic_write_json
-from pipeline.selfocc.lift import BoneAngleLimits
-from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig
-from pipeline.selfocc.twin_gp import CascadedTGP, TwinGP
-from pipeline.selfocc.view_classifier import GaussianMixture, ViewClassifier
+from pipeline.selfocc.stage3d.estimator import SelfOcc3D, SelfOcc3DConfig
+from pipeline.selfocc.stage3d.lift import BoneAngleLimits
+from pipeline.selfocc.stage3d.twin_gp import CascadedTGP, TwinGP
+from pipeline.selfocc.stage3d.view_classifier import GaussianMixture, ViewClassifier
 
 #: Value of the JSON ``format`` field.
 FORMAT = "posesynth-selfocc-stage3d"

@@ -5,26 +5,26 @@
     det.joints_2d        # (15, 2) pixels of the full image, HumanEva-15 order
     det.to_dict()
 
-Front ends (:data:`pipeline.selfocc.frontend_types.FRONT_ENDS`):
+Front ends (:data:`pipeline.selfocc.front_end.types.FRONT_ENDS`):
 
-* ``"parts"``: the :class:`~pipeline.selfocc.part_detector.PartDetector`'s score maps on a square
+* ``"parts"``: the :class:`~pipeline.selfocc.front_end.part_detector.PartDetector`'s score maps on a square
   crop around the box, then exact max-sum pictorial-structures inference
-  (:func:`pipeline.selfocc.pictorial.infer` with ``self_occlusion=False``).
+  (:func:`pipeline.selfocc.front_end.pictorial.infer` with ``self_occlusion=False``).
 * ``"parts+selfocc"``: the same with paper A's self-occlusion step (k = 5, sigma = 0.15).
-* ``"mediapipe"``: delegates to ``pipeline.selfocc.mediapipe_frontend.detect_mediapipe(rgb, box=box)``
+* ``"mediapipe"``: delegates to ``pipeline.selfocc.front_end.mediapipe_pose.detect_mediapipe(rgb, box=box)``
   (imported only when asked for).
 
 Score maps (:func:`score_maps`) are ``log(max(heatmap, 1e-3))``: the detector is trained towards
 unit-peak Gaussians, so a part's map is ~0 at its peak and floors at log(1e-3) = -6.9 far from
 any evidence (the floor keeps every cell finite and bounds what one bad part can cost; the
-springs of :class:`~pipeline.selfocc.pictorial.PictorialModel` are Gaussian log-densities in
+springs of :class:`~pipeline.selfocc.front_end.pictorial.PictorialModel` are Gaussian log-densities in
 cells, so the two terms are on the same log scale).
 
 Coordinates (exact, no rounding other than the pictorial inference's integer cells):
 map cell c -> crop pixel ``(c + 0.5) * 4 - 0.5`` (the convention of
 ``pipeline.fisheye.losses.heatmap_targets`` / ``pipeline.fisheye.model.heatmap_to_pixels``) ->
 full-image pixel through the inverse of the crop affine
-(:func:`~pipeline.selfocc.part_detector.crop_transform`). The pictorial inference returns
+(:func:`~pipeline.selfocc.front_end.part_detector.crop_transform`). The pictorial inference returns
 integer cells; each part not flagged occluded is then moved a quarter cell towards its higher
 heatmap neighbour on each axis (the usual Simple-Baselines sub-cell refinement, 1 crop pixel).
 Pixels are in the OpenCV convention ((0, 0) = centre of the top-left pixel) of the full image.
@@ -43,7 +43,6 @@ The detection is still returned in those cases.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -51,17 +50,16 @@ from typing import Any
 import numpy as np
 
 from datagen.dataset_io import read_image
-from pipeline.selfocc.frontend_types import FRONT_ENDS, NUM_JOINTS, Detection2D
-from pipeline.selfocc.part_detector import (
+from pipeline.selfocc.front_end.part_detector import (
     PartDetector,
     apply_affine,
-    box_from_joints,
     cells_to_crop,
     crop_transform,
     invert_affine,
     load_part_detector,
     warp_crop,
 )
+from pipeline.selfocc.front_end.types import FRONT_ENDS, NUM_JOINTS, Detection2D
 
 #: Heatmap floor of the log-score maps.
 SCORE_FLOOR = 1e-3
@@ -167,18 +165,18 @@ def detect_2d(rgb: np.ndarray | str | Path, front_end: str, box: Sequence[float]
             inference (1: both are log-likelihoods).
 
     Returns:
-        :class:`~pipeline.selfocc.frontend_types.Detection2D` in full-image pixels.
+        :class:`~pipeline.selfocc.front_end.types.Detection2D` in full-image pixels.
     """
     if front_end not in FRONT_ENDS:
         raise ValueError(f"detect_2d: front_end={front_end!r} must be one of {FRONT_ENDS}")
     if front_end == "mediapipe":
-        from pipeline.selfocc.mediapipe_frontend import detect_mediapipe
+        from pipeline.selfocc.front_end.mediapipe_pose import detect_mediapipe
 
         return detect_mediapipe(rgb, box=box)
     if detector is None or pictorial is None:
         raise ValueError(f"detect_2d: front end {front_end!r} needs the part detector and the pictorial model "
                          "(detector, pictorial = load_front_end(model_dir))")
-    from pipeline.selfocc.pictorial import infer
+    from pipeline.selfocc.front_end.pictorial import infer
 
     image = _as_rgb(rgb)
     hm, M, b = _heatmaps(detector, image, box)
@@ -213,7 +211,7 @@ def load_front_end(model_dir: str | Path) -> tuple[PartDetector, Any]:
     Raises ``PartDetectorCheckpointError`` for a bad detector file and ValueError naming
     ``pictorial.npz`` when it is missing or unreadable.
     """
-    from pipeline.selfocc.pictorial import PictorialModel
+    from pipeline.selfocc.front_end.pictorial import PictorialModel
 
     d = Path(model_dir)
     detector = load_part_detector(d / "part_detector.pt")
@@ -231,79 +229,7 @@ def load_front_end(model_dir: str | Path) -> tuple[PartDetector, Any]:
     return detector, model
 
 
-def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
-                        front_ends: Sequence[str] = ("parts", "parts+selfocc"),
-                        progress: bool = True) -> dict[str, Any]:
-    """PCK@alpha (torso = thorax-pelvis) per joint and per group of each front end on a rendered dataset.
-
-    Boxes come from each sample's ground-truth joints inside the image
-    (:func:`~pipeline.selfocc.part_detector.box_from_joints`); joints with visibility > 0 count
-    (also ``occluded``: visibility 1, reported separately). Also reports the distribution of the
-    per-image mean part score (its 5th percentile is the low-confidence ``threshold``), the mean
-    score on a blank image and the time per detection.
-    """
-    from tqdm import tqdm
-
-    from pipeline.common.dataset import PoseDataset
-    from pipeline.selfocc.pck import group_pck, pck
-
-    detector, pictorial = load_front_end(model_dir)
-    ds = PoseDataset(data, joint_set="humaneva15", load_images=True)
-    names = list(ds.joint_names)
-    i_thorax, i_pelvis = names.index("thorax"), names.index("pelvis")
-    preds: dict[str, list[np.ndarray]] = {f: [] for f in front_ends}
-    mean_scores: dict[str, list[float]] = {f: [] for f in front_ends}
-    seconds: dict[str, float] = {f: 0.0 for f in front_ends}
-    gts, vis = [], []
-    for i in tqdm(range(len(ds)), disable=not progress, desc="pck"):
-        s = ds[i]
-        gt = s["joints_2d"].numpy().astype(np.float64)
-        v = s["visibility"].numpy()
-        img = (s["image"].numpy().transpose(1, 2, 0) * 255.0).round().astype(np.uint8)
-        box = box_from_joints(gt, v > 0)
-        for f in front_ends:
-            t0 = time.perf_counter()
-            det = detect_2d(img, f, box=box, detector=detector, pictorial=pictorial, threshold=0.0)
-            seconds[f] += time.perf_counter() - t0
-            preds[f].append(det.joints_2d)
-            mean_scores[f].append(float(det.scores.mean()))
-        gts.append(gt)
-        vis.append(v)
-    gt_a, vis_a = np.stack(gts), np.stack(vis)
-    norm = np.linalg.norm(gt_a[:, i_thorax] - gt_a[:, i_pelvis], axis=1)
-    blank = np.full((256, 256, 3), 128, np.uint8)
-    blank_det = detect_2d(blank, "parts", None, detector, pictorial, threshold=0.0)
-    out: dict[str, Any] = {"data": str(data), "model_dir": str(model_dir), "samples": len(ds), "alpha": alpha,
-                           "norm": "torso (thorax-pelvis), pixels", "front_ends": {}}
-    for f in front_ends:
-        p = np.stack(preds[f])
-        all_r = group_pck(p, gt_a, vis_a > 0, norm, alpha, joint_names=names)
-        occ_r = pck(p, gt_a, vis_a == 1, norm, alpha, joint_names=names)
-        vis_r = pck(p, gt_a, vis_a == 2, norm, alpha, joint_names=names)
-        ms = np.asarray(mean_scores[f])
-        err = np.linalg.norm(p - gt_a, axis=2)[vis_a > 0]
-        out["front_ends"][f] = {
-            "pck_per_joint": all_r["per_joint"]["per_joint"], "pck_mean": all_r["per_joint"]["mean"],
-            "pck_groups": all_r["groups"], "pck_total_groups": all_r["total"],
-            "pck_visible_joints": vis_r["mean"], "pck_occluded_joints": occ_r["mean"],
-            "n_occluded_joints": occ_r["n_counted"], "n_visible_joints": vis_r["n_counted"],
-            "mean_error_px": float(np.mean(err)), "median_error_px": float(np.median(err)),
-            "mean_score_percentiles": {str(q): float(np.percentile(ms, q)) for q in (1, 5, 10, 50)},
-            "ms_per_detection": 1000.0 * seconds[f] / max(1, len(ds)),
-        }
-    out["threshold"] = out["front_ends"][front_ends[0]]["mean_score_percentiles"]["5"]
-    out["blank_image_mean_score"] = float(blank_det.scores.mean())
-    return out
-
-
 __all__ = [
-    "BLANK_RANGE",
-    "LOW_CONFIDENCE_THRESHOLD",
-    "MIN_BOX_HEIGHT_PX",
-    "SCORE_FLOOR",
-    "detect_2d",
-    "evaluate_front_ends",
-    "load_front_end",
-    "score_maps",
-    "whole_image_box",
+    "BLANK_RANGE", "LOW_CONFIDENCE_THRESHOLD", "MIN_BOX_HEIGHT_PX", "SCORE_FLOOR", "detect_2d", "load_front_end",
+    "score_maps", "whole_image_box"
 ]

@@ -2,18 +2,18 @@
 
 Settings (each a :class:`SettingResult`; errors in millimetres, OpenCV camera frame):
 
-* ``mocap_gt2d`` — held-out CMU clips (:data:`pipeline.selfocc.data.HELD_OUT_CLIPS`) seen from the
-  16 training views (level pinhole camera, :data:`pipeline.selfocc.data.DEFAULT_CAMERA`, 5 m),
+* ``mocap_gt2d`` — held-out CMU clips (:data:`pipeline.selfocc.stage3d.data.HELD_OUT_CLIPS`) seen from the
+  16 training views (level pinhole camera, :data:`pipeline.selfocc.stage3d.data.DEFAULT_CAMERA`, 5 m),
   ground-truth 2D joints as input;
 * ``mocap_gt2d_noise`` — the same plus i.i.d. Gaussian pixel noise (``noise_px`` per coordinate):
   a stand-in for detector noise, not a detector;
 * ``mocap_gt2d_noviews`` / ``mocap_gt2d_noise_noviews`` — ablation without synthetic views (the
-  lift from the input view alone, :meth:`pipeline.selfocc.stage3d.SelfOcc3D.estimate` with
+  lift from the input view alone, :meth:`pipeline.selfocc.stage3d.estimator.SelfOcc3D.estimate` with
   ``synthetic_views=False``);
 * ``render_gt2d`` — a rendered PoseSynth dataset (e.g. ``out/selfocc_test``), the labels' 2D
   joints as input, lifted with each sample's own pinhole camera;
 * ``render_<front end>`` — the same images through a 2D front end
-  (:func:`pipeline.selfocc.frontend.detect_2d`: ``parts``, ``parts+selfocc``, ``mediapipe``)
+  (:func:`pipeline.selfocc.front_end.detect.detect_2d`: ``parts``, ``parts+selfocc``, ``mediapipe``)
   in a box around the labelled joints, then the 3D stage.
 
 Metrics per setting: MPJPE (absolute: camera frame, no alignment) and after rigid alignment
@@ -42,10 +42,10 @@ from typing import Any
 import numpy as np
 
 from datagen.atomic import atomic_write
-from pipeline.selfocc import data
-from pipeline.selfocc.lift import procrustes_align
-from pipeline.selfocc.stage3d import SelfOcc3D
-from pipeline.selfocc.view_classifier import circular_view_error
+from pipeline.selfocc.stage3d import data
+from pipeline.selfocc.stage3d.estimator import SelfOcc3D
+from pipeline.selfocc.stage3d.lift import procrustes_align
+from pipeline.selfocc.stage3d.view_classifier import circular_view_error
 
 #: Paper A, Table 2 (HumanEva-I, walking / jogging, subjects S1-S3, mm) and section 4.2's summary.
 PAPER_A = {
@@ -263,7 +263,7 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
     Only pinhole samples are used (the 3D stage needs a pinhole camera). The ground truth is the
     label's 3D joints in the camera frame mapped to HumanEva-15 by :class:`pipeline.common.dataset.PoseDataset`.
     ``front_end_dir``: folder with the part detector and pictorial model
-    (:func:`pipeline.selfocc.frontend.load_front_end`). Returns the results and notes (front
+    (:func:`pipeline.selfocc.front_end.detect.load_front_end`). Returns the results and notes (front
     ends skipped and why).
     """
     from pipeline.common.dataset import PoseDataset
@@ -275,9 +275,10 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
     runners: dict[str, Callable[[np.ndarray, tuple[float, float, float, float]], Any]] = {}
     if front_ends:
         try:
-            from pipeline.selfocc import frontend
+            from pipeline.selfocc.front_end import detect as frontend
         except ImportError as exc:
-            notes.append(f"front ends {list(front_ends)} skipped: pipeline.selfocc.frontend is not available ({exc})")
+            notes.append(f"front ends {list(front_ends)} skipped: "
+                         f"pipeline.selfocc.front_end.detect is not available ({exc})")
             frontend = None
         if frontend is not None:
             loaded: tuple[Any, Any] | None = None
@@ -329,7 +330,7 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
             rgb = (s["image"].numpy().transpose(1, 2, 0) * 255.0).round().clip(0, 255).astype(np.uint8)
         box = padded_box(gt2d, W, H)
         if runners:
-            from pipeline.selfocc.part_detector import box_from_joints
+            from pipeline.selfocc.front_end.part_detector import box_from_joints
 
             box = box_from_joints(gt2d)  # the padding the part detector was trained with
         for setting in settings:

@@ -8,21 +8,20 @@
 Per image (:meth:`SelfOcc3D.estimate`):
 
 1. the 2D joints (pixels) are re-imaged by the level virtual camera looking at the pelvis
-   (:func:`pipeline.selfocc.lift.centred_pixels`), as the training views are;
+   (:func:`pipeline.selfocc.stage3d.lift.centred_pixels`), as the training views are;
 2. the view class is the maximum-likelihood class of the GMM view classifier on the features
    normalised with the shared base skeleton (section 3.2.3);
 3. the skeleton, normalised with that view's base skeleton, seeds the cascaded TGP, which
    yields the other views one step at a time (section 3.2.2, Algorithm 1), lazily;
-4. :func:`pipeline.selfocc.lift.lift` makes the 3D pose (section 3.3), consuming only the
+4. :func:`pipeline.selfocc.stage3d.lift.lift` makes the 3D pose (section 3.3), consuming only the
    synthetic views it needs.
 
 ``python -m pipeline.selfocc.stage3d`` fits on the training clips, evaluates on the held-out
-clips (:data:`pipeline.selfocc.data.HELD_OUT_CLIPS`) and prints seconds per image.
+clips (:data:`pipeline.selfocc.stage3d.data.HELD_OUT_CLIPS`) and prints seconds per image.
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -31,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from datagen.cameras import CameraModel, Pinhole, from_dict
-from pipeline.selfocc import data
-from pipeline.selfocc.lift import BoneAngleLimits, LiftResult, centred_pixels, lift, mpjpe, procrustes_align
-from pipeline.selfocc.twin_gp import CascadedTGP
-from pipeline.selfocc.view_classifier import ViewClassifier, circular_view_error
+from pipeline.selfocc.stage3d import data
+from pipeline.selfocc.stage3d.lift import BoneAngleLimits, LiftResult, centred_pixels, lift, mpjpe, procrustes_align
+from pipeline.selfocc.stage3d.twin_gp import CascadedTGP
+from pipeline.selfocc.stage3d.view_classifier import ViewClassifier, circular_view_error
 
 
 @dataclass
@@ -43,16 +42,16 @@ class SelfOcc3DConfig:
 
     Attributes:
         n_components, covariance_type, reg_covar: view classifier (paper: 50 mixtures per class).
-        tgp: keyword arguments of every :class:`~pipeline.selfocc.twin_gp.TwinGP`.
+        tgp: keyword arguments of every :class:`~pipeline.selfocc.stage3d.twin_gp.TwinGP`.
         route: cascade route, ``"shortest"`` or ``"forward"`` (paper).
-        n_factorisation_views, tol_deg, length_source, perspective_passes: :func:`~pipeline.selfocc.lift.lift`.
+        n_factorisation_views, tol_deg, length_source, perspective_passes: :func:`~pipeline.selfocc.stage3d.lift.lift`.
         limits_dilate: dilation (cells) of the bone-angle limits.
         seed: classifier seed (and of the augmentation noise).
         classifier_noise_px, classifier_noise_copies: robustness to 2D noise (not in the paper):
             the view classifier is also fitted on ``classifier_noise_copies`` copies of the
             training views with i.i.d. Gaussian noise of ``classifier_noise_px`` pixels per
             coordinate added to the 2D joints (pixels of the training camera,
-            :data:`pipeline.selfocc.data.DEFAULT_CAMERA`, where a person is about 340 px tall);
+            :data:`pipeline.selfocc.stage3d.data.DEFAULT_CAMERA`, where a person is about 340 px tall);
             0 = the paper's noise-free fit.
     """
 
@@ -79,7 +78,7 @@ class Estimate3D:
         joints_3d_cam: ``(J, 3)`` metres, OpenCV frame of the input camera.
         view: estimated view class; view_posterior: ``(V,)``.
         synthetic: ``{offset: (J, 2) skeleton in base units}`` of the synthetic views made.
-        lift: the :class:`~pipeline.selfocc.lift.LiftResult`.
+        lift: the :class:`~pipeline.selfocc.stage3d.lift.LiftResult`.
         seconds: wall time of each part (``classify``, ``cascade``, ``lift``, ``total``).
         joint_names: the joint names; joints_2d: ``(J, 2)`` the input pixels; camera: its spec dict.
     """
@@ -157,7 +156,7 @@ class SelfOcc3D:
         """3D pose of one image's 2D joints ``(J, 2)`` (pixels, OpenCV convention).
 
         Args:
-            pixels: the 15 joints in :data:`pipeline.selfocc.data.JOINT_SET` order, all finite.
+            pixels: the 15 joints in :data:`pipeline.selfocc.stage3d.data.JOINT_SET` order, all finite.
             camera: pinhole intrinsics (spec dict or model); the camera is assumed level.
             view: known view class (skips the classifier), or None.
             synthetic_views: False = ablation without synthetic views: the lift uses the input
@@ -249,34 +248,3 @@ def evaluate(model: SelfOcc3D, test: data.ViewSet, views: Sequence[int] | None =
             "mpjpe": float(r[:, 1].mean()), "mpjpe_aligned": float(r[:, 2].mean()),
             "mpjpe_aligned_scaled": float(r[:, 3].mean()), "seconds_per_image": parts["total"] / n,
             "seconds_parts": {k: v / n for k, v in parts.items()}, "views_used": float(r[:, 4].mean())}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Fit on the training clips, evaluate on the held-out clips, print errors and seconds per image."""
-    ap = argparse.ArgumentParser(prog="python -m pipeline.selfocc.stage3d", description=main.__doc__)
-    ap.add_argument("--frames-per-clip", type=int, default=100, help="training frames per clip")
-    ap.add_argument("--test-frames-per-clip", type=int, default=5, help="held-out frames per clip")
-    ap.add_argument("--components", type=int, default=50, help="GMM mixtures per view class")
-    ap.add_argument("--jitter-deg", type=float, default=0.0, help="test azimuth jitter, degrees")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    train_clips, test_clips = data.split_clips(data.discover_clips())
-    t = time.perf_counter()
-    train = data.build_view_set(train_clips, args.frames_per_clip, seed=args.seed)
-    test = data.build_view_set(test_clips, args.test_frames_per_clip, seed=args.seed + 1, base=train.base,
-                            global_base=train.global_base, azimuth_jitter_deg=args.jitter_deg)
-    t_data = time.perf_counter() - t
-    t = time.perf_counter()
-    model = SelfOcc3D(SelfOcc3DConfig(n_components=args.components, seed=args.seed)).fit(train)
-    t_fit = time.perf_counter() - t
-    res = evaluate(model, test)
-    print(f"train: {train.n_poses} poses x {train.n_views} views from {len(train_clips)} clips "
-          f"(data {t_data:.1f} s, fit {t_fit:.1f} s); test: {test.n_poses} poses x {test.n_views} views "
-          f"from {[c.clip_id for c in test_clips]}")
-    for k, v in res.items():
-        print(f"{k}: {v}")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -13,7 +13,7 @@ maximum likelihood. Here:
   ``(M, V)``, ``posterior`` the Bayes posterior with class priors (uniform by default),
   ``predict`` the argmax (the paper's maximum likelihood rule with uniform priors).
 
-Inputs are the normalised polar features of :mod:`pipeline.selfocc.data` (the classifier
+Inputs are the normalised polar features of :mod:`pipeline.selfocc.stage3d.data` (the classifier
 features, normalised with one base skeleton shared by all classes).
 """
 

@@ -4,7 +4,7 @@ Conventions: 3D in metres in the OpenCV camera frame (x right, y down, z forward
 2D joints are pixels of a pinhole camera with known intrinsics ``K`` (paper: "we assume the
 internal camera parameters A to be known"). Every camera, real or synthetic, is assumed level
 (no roll or pitch), like the 16 training views, so that changing the view is a rotation about
-the camera y axis (:func:`pipeline.selfocc.data.relative_view_rotation`).
+the camera y axis (:func:`pipeline.selfocc.stage3d.data.relative_view_rotation`).
 
 Steps, with their functions:
 
@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.selfocc.data import N_VIEWS, relative_view_rotation, view_world_to_camera
+from pipeline.selfocc.stage3d.data import N_VIEWS, relative_view_rotation, view_world_to_camera
 
 # --------------------------------------------------------------------------- kinematic limits
 
@@ -68,7 +68,7 @@ def _sph(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class BoneAngleLimits:
     """Allowed directions of each bone in the body frame, learnt from training poses.
 
-    The body frame is :mod:`pipeline.selfocc.data`'s: pelvis-centred, facing -y, left +x, Z up.
+    The body frame is :mod:`pipeline.selfocc.stage3d.data`'s: pelvis-centred, facing -y, left +x, Z up.
     A bone direction has elevation ``asin(d_z)`` in [-90, 90] degrees and azimuth
     ``atan2(d_y, d_x)``; the sphere is cut into ``n_elevation x n_azimuth`` cells and a cell is
     allowed when a training bone fell in it or within ``dilate`` cells of one (azimuth wraps

@@ -1,0 +1,1 @@
+"""Estimator A's 2D front ends: part detector + pictorial structures (+ self-occlusion step), MediaPipe."""

@@ -22,7 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from datagen import mocap
 from datagen.paths import data_path
-from pipeline.selfocc.front_end.pictorial import PictorialModel, humaneva15_tree, infer
+from pipeline.selfocc.front_end.pictorial import infer
+from pipeline.selfocc.front_end.pictorial_model import PictorialModel, humaneva15_tree
 
 
 def timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:

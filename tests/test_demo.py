@@ -34,8 +34,8 @@ def _untrained_fisheye_checkpoint(path: Path) -> Path:
     """A real estimator-B checkpoint (ResNet-18, small lifting MLP) with untrained weights: it runs, it does not
     estimate well; enough to drive the demo end to end."""
     torch = pytest.importorskip("torch")
+    from pipeline.fisheye.checkpoint import TrainConfig, save_checkpoint
     from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet
-    from pipeline.fisheye.train import TrainConfig, save_checkpoint
 
     torch.manual_seed(0)
     config = FisheyeConfig(backbone=18, hidden=64)

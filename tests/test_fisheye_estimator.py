@@ -18,7 +18,9 @@ from datagen.cameras import KannalaBrandt, equidistant_focal, from_dict
 from datagen.estimate_file import validate_estimate
 from datagen.paths import data_dir
 from pipeline.cli.fisheye import main as cli_main
+from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifting_weights, load_model, save_checkpoint
 from pipeline.fisheye.estimate import estimate_image, letterbox
+from pipeline.fisheye.evaluate import evaluate
 from pipeline.fisheye.losses import (
     LossWeights,
     heatmap_targets,
@@ -39,18 +41,7 @@ from pipeline.fisheye.model import (
     pixels_to_normalised,
     soft_argmax,
 )
-from pipeline.fisheye.train import (
-    CheckpointError,
-    PooledBatches,
-    StepLoader,
-    TrainConfig,
-    evaluate,
-    has_3d_mask,
-    load_lifting_weights,
-    load_model,
-    save_checkpoint,
-    train,
-)
+from pipeline.fisheye.train import PooledBatches, StepLoader, has_3d_mask, train
 
 MOCAP = data_dir() / "mocap"
 needs_data = pytest.mark.skipif(not MOCAP.is_dir(), reason=f"shared mocap data not found at {MOCAP}")

@@ -93,7 +93,7 @@ def _estimate(r: Run, path: str, estimator: str, **fields: object) -> None:
 
 
 def _checkpoint(r: Run, path: str, kind: str) -> None:
-    from pipeline.fisheye.train import load_model
+    from pipeline.fisheye.checkpoint import load_model
 
     _, data = load_model(r.path(path))
     assert data.kind == kind

@@ -21,28 +21,32 @@ from datagen.mocap import load_target
 from pipeline.common.dataset import PoseDataset
 from pipeline.fisheye.losses import heatmap_targets
 from pipeline.fisheye.model import ResNet, heatmap_to_pixels
-from pipeline.selfocc.front_end.detect import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps
-from pipeline.selfocc.front_end.part_detector import (
-    NO_AUGMENT,
-    Augment,
-    PartDetector,
-    PartDetectorCheckpointError,
-    PartDetectorConfig,
+from pipeline.selfocc.front_end.crops import (
     apply_affine,
     box_from_coco,
     box_from_joints,
     cells_to_crop,
-    crop_loss,
     crop_to_cells,
     crop_transform,
-    flip_permutation,
     invert_affine,
+    warp_crop,
+)
+from pipeline.selfocc.front_end.detect import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps
+from pipeline.selfocc.front_end.part_detector import (
+    PartDetector,
+    PartDetectorCheckpointError,
+    PartDetectorConfig,
+    flip_permutation,
     load_part_detector,
-    make_crop,
     read_part_detector,
     save_part_detector,
+)
+from pipeline.selfocc.front_end.part_detector_training import (
+    NO_AUGMENT,
+    Augment,
+    crop_loss,
+    make_crop,
     train_part_detector,
-    warp_crop,
 )
 from pipeline.selfocc.front_end.pictorial import infer
 from pipeline.selfocc.front_end.types import Detection2D

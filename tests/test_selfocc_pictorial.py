@@ -15,13 +15,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.selfocc.front_end.pictorial import (
-    PictorialModel,
-    generalized_distance_transform,
-    humaneva15_tree,
-    infer,
-    self_occlusion_step,
-)
+from pipeline.selfocc.front_end.distance_transform import generalized_distance_transform
+from pipeline.selfocc.front_end.pictorial import infer, self_occlusion_step
+from pipeline.selfocc.front_end.pictorial_model import PictorialModel, humaneva15_tree
 
 NAMES, PARENTS = humaneva15_tree()
 J = {n: i for i, n in enumerate(NAMES)}

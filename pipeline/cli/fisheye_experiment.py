@@ -13,7 +13,8 @@ from pathlib import Path
 
 import torch
 
-from pipeline.fisheye.experiment import PAPER_MPJPE_MM, Recipe, run
+from pipeline.fisheye.experiment import Recipe, run
+from pipeline.fisheye.experiment_settings import PAPER_MPJPE_MM
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -20,7 +20,7 @@ import torch
 
 from datagen.atomic import atomic_write_json
 from pipeline.selfocc.front_end import part_detector
-from pipeline.selfocc.front_end.part_detector import train_part_detector
+from pipeline.selfocc.front_end.part_detector_training import train_part_detector
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

@@ -134,7 +134,7 @@ def run_train(args: argparse.Namespace) -> int:
                                                "seconds_fit": round(t2 - t1, 2)})
             say(f"3D stage: fitted in {t2 - t1:.1f} s; wrote {npz} ({npz.stat().st_size / 1e6:.1f} MB) and {js}")
         if args.detector_data:
-            from pipeline.selfocc.front_end.part_detector import train_part_detector
+            from pipeline.selfocc.front_end.part_detector_training import train_part_detector
 
             missing = [str(d) for d in args.detector_data if not Path(d).is_dir()]
             if missing:
@@ -183,7 +183,8 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     """``evaluate``: MPJPE (mm) of the 3D stage on held-out CMU clips and, with ``--data``, on renders."""
-    from pipeline.selfocc.evaluation.evaluate import evaluate_dataset, evaluate_mocap, heldout_view_set, write_report
+    from pipeline.selfocc.evaluation.evaluate import evaluate_dataset, evaluate_mocap, heldout_view_set
+    from pipeline.selfocc.evaluation.report import write_report
 
     say = _progress(not args.no_progress)
     ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,66 +41,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from datagen.atomic import atomic_write, atomic_write_json
+from datagen.atomic import atomic_write_json
 from datagen.cameras import FisheyeSampler
 from datagen.mocap import load_target
 from datagen.paths import data_path
+from pipeline.fisheye.checkpoint import TrainConfig, load_lifting_weights, load_model, read_checkpoint, save_checkpoint
 from pipeline.fisheye.estimate import sample_to_input
+from pipeline.fisheye.evaluate import evaluate
+from pipeline.fisheye.experiment_report import LIMITS, export_checkpoint, write_report
+from pipeline.fisheye.experiment_settings import PRETRAININGS, SETTINGS, Setting
 from pipeline.fisheye.losses import LossWeights, total_loss
-from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
+from pipeline.fisheye.mocap_pretrain import MocapPairs, clip_id
 from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet, lifting_inputs
-from pipeline.fisheye.train import (
-    CHECKPOINT_FORMAT,
-    CHECKPOINT_VERSION,
-    PooledBatches,
-    StepLoader,
-    TrainConfig,
-    evaluate,
-    has_3d_mask,
-    load_lifting_weights,
-    load_model,
-    read_checkpoint,
-    save_checkpoint,
-    subset_batch,
-    train,
-)
-
-#: The paper's figures (modified xR-EgoPose with random distortion, ResNet-50, full data).
-PAPER_MPJPE_MM = {"paper": 67.7, "no_ac": 78.6}
-
-
-@dataclasses.dataclass(frozen=True)
-class Setting:
-    """One row of the ablation: the auto-calibration loss and the share of 3D labels."""
-
-    name: str
-    description: str
-    lambda_ac: float = 50.0
-    ac_kind: str = "l1"
-    fraction_3d: float = 1.0
-    pretrain: str = "ac"
-
-    def loss(self, base: LossWeights) -> LossWeights:
-        """``base`` with this setting's L_ac weight and kind."""
-        return dataclasses.replace(base, lambda_ac=self.lambda_ac, ac_kind=self.ac_kind)
-
-
-#: The paper's three ablations around its default ("paper": L_ac as L1, all 3D labels). ``pretrain``
-#: names the mocap pre-training each starts from (:data:`PRETRAININGS`): mocap pairs always carry 3D,
-#: so the 80 % setting applies to the rendered images; the L2 setting switches L_ac's kind on images.
-SETTINGS: tuple[Setting, ...] = (
-    Setting("paper", "L_3D + L_ac (L1), all 3D labels (paper default)"),
-    Setting("no_ac", "without L_ac (L_3D only)", lambda_ac=0.0, pretrain="no_ac"),
-    Setting("ac_l2", "L_ac as L2 instead of L1", ac_kind="l2"),
-    Setting("frac80", "3D labels on 80 % of the samples, L_ac supervises the rest", fraction_3d=0.8),
-)
-
-#: Mocap pre-trainings: with L_ac (L1, paper weight) and without it (the calibration branch then
-#: learns nothing before the image stage, as in the paper's ablation).
-PRETRAININGS: dict[str, Setting] = {
-    "ac": Setting("ac", "mocap pre-training with L_3D + L_ac (L1)"),
-    "no_ac": Setting("no_ac", "mocap pre-training with L_3D only", lambda_ac=0.0),
-}
+from pipeline.fisheye.train import PooledBatches, StepLoader, has_3d_mask, subset_batch, train
 
 
 @dataclasses.dataclass
@@ -396,150 +348,6 @@ def detection_error_px(pool: dict[str, Any], cache: dict[str, torch.Tensor]) -> 
     vis = pool["visibility"] > 0
     d = (cache["joints_2d"] - pool["joints_2d"]).norm(dim=-1)
     return float(d[vis].mean())
-
-
-# --------------------------------------------------------------------------- export and report
-
-
-def export_checkpoint(src: Path, dst: Path, metrics: dict[str, Any]) -> Path:
-    """Copy a full-model checkpoint without optimizer/RNG state, floating weights stored as float16.
-
-    Loading (:func:`~pipeline.fisheye.train.load_model`) copies them into the float32 model.
-    """
-    data = read_checkpoint(src)
-    state = {k: (v.half() if v.is_floating_point() and v.numel() > 64 else v) for k, v in data.model_state.items()}
-    blob = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "kind": data.kind,
-            "config": data.config.to_dict(), "step": data.step, "model": state}
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(dst, lambda tmp: torch.save(blob, tmp))
-    meta = dict(data.meta)
-    meta.update({"weights": dst.name, "metrics": metrics, "storage": "float16 weights (loaded into float32)"})
-    atomic_write_json(dst.with_suffix(".json"), meta)
-    return dst
-
-
-def per_joint_plot(rows: dict[str, dict[str, float]], path: Path, title: str) -> Path:
-    """Grouped horizontal bars of per-joint MPJPE (mm), one colour per setting, drawn with OpenCV."""
-    names = list(next(iter(rows.values())).keys())
-    colours = [(200, 120, 40), (60, 60, 220), (60, 170, 60), (0, 160, 230), (150, 80, 160)]
-    vmax = max(max(r.values()) for r in rows.values())
-    vmax = float(np.ceil(vmax / 50.0) * 50.0)
-    left, top, bar_h, gap = 150, 60, 7, 10
-    group_h = bar_h * len(rows) + gap
-    W, H = 900, top + group_h * len(names) + 80
-    img = np.full((H, W, 3), 255, np.uint8)
-    plot_w = W - left - 40
-    cv2.putText(img, title, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
-    for t in np.linspace(0, vmax, 6):
-        x = left + int(plot_w * t / vmax)
-        cv2.line(img, (x, top - 5), (x, top + group_h * len(names)), (220, 220, 220), 1)
-        cv2.putText(img, f"{t:.0f}", (x - 12, top + group_h * len(names) + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "MPJPE (mm, camera frame, no alignment)", (left, top + group_h * len(names) + 40),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    for j, name in enumerate(names):
-        y0 = top + j * group_h
-        cv2.putText(img, name, (10, y0 + bar_h * len(rows) // 2 + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1,
-                    cv2.LINE_AA)
-        for s, vals in enumerate(rows.values()):
-            x1 = left + int(plot_w * vals[name] / vmax)
-            cv2.rectangle(img, (left, y0 + s * bar_h), (x1, y0 + (s + 1) * bar_h - 1), colours[s % len(colours)], -1)
-    for s, label in enumerate(rows):
-        x = left + 10 + s * 180
-        cv2.rectangle(img, (x, 35), (x + 12, 47), colours[s % len(colours)], -1)
-        cv2.putText(img, label, (x + 16, 46), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise OSError(f"{path}: PNG encoding failed")
-    atomic_write(path, lambda tmp: Path(tmp).write_bytes(buf.tobytes()))
-    return path
-
-
-def write_report(report: Path, results: dict[str, Any]) -> None:
-    """``report.md``, ``results.csv`` and ``per_joint.png`` from the results dict."""
-    report.mkdir(parents=True, exist_ok=True)
-    cats = sorted(next(iter(results["settings"].values()))["detected"]["per_category_mm"])
-    lines = [
-        "# Estimator B (paper B) on PoseSynth: evaluation report",
-        "",
-        "Generated by `python -m pipeline.fisheye.experiment` (command below); numbers are MPJPE in mm in the "
-        "camera frame without any alignment, as in paper B.",
-        "",
-        f"* Training renders: `{results['train_data']}` ({results['train_samples']} samples, mannequin body, "
-        "every shared CMU clip except the held-out ones).",
-        f"* Test renders: `{results['test_data']}` ({results['test_samples']} samples, **MakeHuman body** never "
-        f"seen in training, **held-out clips** {', '.join(HELD_OUT_CLIPS)} never seen in any stage).",
-        f"* Recipe (CPU-sized): {results['recipe_text']}.",
-        f"* Image branch 2D error on the test renders: {results['detect_px_test']:.2f} px of the "
-        f"{results['recipe']['image_size']} px input (training renders: {results['detect_px_train']:.2f} px).",
-        f"* Wall time of the invocation that wrote this report: {results['seconds']:.0f} s (stages already "
-        "done are skipped; the times of the training stages are in docs/fisheye_estimator.md).",
-        "",
-        "## MPJPE side by side with paper B",
-        "",
-        "| setting | ours, detected 2D (mm) | ours, ground-truth 2D into the lifting (mm) | paper B (mm) |",
-        "|---|---:|---:|---:|",
-    ]
-    for name, r in results["settings"].items():
-        paper = PAPER_MPJPE_MM.get(name)
-        lines.append(f"| {r['description']} | {r['detected']['mpjpe_mm']:.1f} | {r['gt2d']['mpjpe_mm']:.1f} | "
-                     f"{f'{paper:.1f}' if paper else 'n/a'} |")
-    lines += ["", "## The lifting alone, before any image (held-out mocap pairs, ground-truth 2D)", "",
-              "2048 pairs of the held-out takes through random paper-B lenses and head mounts, "
-              f"{results['recipe']['image_size']} px images:", "",
-              "| mocap pre-training | MPJPE (mm) | reprojection with its own lens (px) |", "|---|---:|---:|"]
-    for name, m in results["mocap_lifting"].items():
-        lines.append(f"| {PRETRAININGS[name].description} | {m['mpjpe_mm']:.1f} | {m['reproj_px']:.2f} |")
-    lines += ["", "## Per motion category (detected 2D)", "",
-              "| setting | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
-    for name, r in results["settings"].items():
-        lines.append(f"| {name} | " + " | ".join(f"{r['detected']['per_category_mm'][c]:.1f}" for c in cats) + " |")
-    lines += ["", "## Calibration error of the shipped model (mean absolute, test renders, "
-              f"pixels of the {results['recipe']['image_size']} px input)", ""]
-    ce = results["settings"]["paper"]["detected"]["calib_abs_error"]
-    lines += ["| f (px) | cx (px) | cy (px) | k1 | k2 |", "|---:|---:|---:|---:|---:|",
-              f"| {ce['f']:.2f} | {ce['cx']:.2f} | {ce['cy']:.2f} | {ce['k1']:.4f} | {ce['k2']:.4f} |", "",
-              "## No person: the low-confidence flag", "",
-              "The same test renders with the person removed (mask dilated, OpenCV inpainting) give the no-person "
-              "distribution of the mean heatmap peak; the threshold stored in the checkpoint sits halfway between "
-              "the 5th percentile with a person and the 95th without.", "",
-              "| with person, median | with person, 5th pct | no person, median | no person, 95th pct | threshold | "
-              "no-person images flagged | person images flagged |", "|---:|---:|---:|---:|---:|---:|---:|",
-              "| {person_median:.3f} | {person_p05:.3f} | {no_person_median:.3f} | {no_person_p95:.3f} | "
-              "{confidence_threshold:.3f} | {no_person_flagged:.0%} | {person_flagged:.0%} |".format(
-                  **results["confidence"]), "",
-              "## Per joint", "", "![per-joint MPJPE](per_joint.png)", "",
-              "## What limits it", "", results["limits"], "", "## Reproduce", "", "```", results["command"], "```",
-              ""]
-    atomic_write(report / "report.md", lambda tmp: Path(tmp).write_text("\n".join(lines), encoding="utf-8"))
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(["setting", "input_2d", "metric", "key", "value_mm"])
-    for name, r in results["settings"].items():
-        for inp in ("detected", "gt2d"):
-            m = r[inp]
-            w.writerow([name, inp, "mpjpe", "all", f"{m['mpjpe_mm']:.3f}"])
-            for c, v in m["per_category_mm"].items():
-                w.writerow([name, inp, "mpjpe_category", c, f"{v:.3f}"])
-            for j, v in m["per_joint_mm"].items():
-                w.writerow([name, inp, "mpjpe_joint", j, f"{v:.3f}"])
-    atomic_write(report / "results.csv", lambda tmp: Path(tmp).write_text(buf.getvalue(), encoding="utf-8"))
-    per_joint_plot({name: r["detected"]["per_joint_mm"] for name, r in results["settings"].items()},
-                   report / "per_joint.png", "Estimator B per-joint MPJPE on the held-out test renders (detected 2D)")
-
-
-LIMITS = (
-    "Paper B trains a ResNet-50 at 256 x 256 on the modified xR-EgoPose (about 380k images of many bodies "
-    "and scenes) with an ImageNet-initialised backbone on a GPU. This checkpoint was trained on one 2-core "
-    "CPU: a ResNet-18 from scratch (no pre-trained weights can be downloaded here) at 128 x 128 on {train_samples} "
-    "renders of one body, so the image branch overfits (its 2D error is a few pixels on the training renders "
-    "and several times that on the test renders, see above) and its 2D detections dominate the error: compare the "
-    "ground-truth-2D column, which isolates the lifting (pre-trained on mocap only; the MakeHuman test body's "
-    "proportions differ from the CMU skeletons and the mannequin). The test set is "
-    "small (tens of images of three held-out clips on an unseen body), so differences of a few mm between "
-    "settings are within its noise; the paper's ablation gap (78.6 vs 67.7 mm) is measured on a far larger "
-    "test set."
-)
 
 
 def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: Path, recipe: Recipe,

@@ -1,4 +1,5 @@
-"""Training, checkpoints and evaluation of estimator B (lifting pre-training and the full model).
+"""Training of estimator B (lifting pre-training and the full model); checkpoints are
+:mod:`pipeline.fisheye.checkpoint`, evaluation :mod:`pipeline.fisheye.evaluate`.
 
     cfg = TrainConfig(kind="lifting", model=FisheyeConfig(), steps=20_000)
     pairs = MocapPairs("train", length=cfg.steps * cfg.batch_size)
@@ -15,19 +16,18 @@ Checkpoints are two files: ``NAME.pt`` (``torch.save`` of a dict of plain types 
 and optimizer state dicts, the step, RNG state and the config; read back with
 ``torch.load(..., weights_only=True)``) and ``NAME.json`` next to it (format, kind, config, step,
 joint names, metrics: human-readable, and checked against the ``.pt`` on load). Both are written
-atomically. Every failure to read one raises :class:`CheckpointError` naming the file and what is
+atomically. Every failure to read one raises :class:`~pipeline.fisheye.checkpoint.CheckpointError`
+naming the file and what is
 wrong (missing, truncated/corrupt, not a fisheye checkpoint, JSON/.pt disagreement, architecture
 or state-dict mismatch with the requested model).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import os
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,14 +36,17 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from datagen.atomic import atomic_write, atomic_write_json
-from datagen.mocap import load_target
 from datagen.sampling import sample_seed
-from pipeline.common.checkpoints import read_checkpoint_pair, reject_unknown_fields
-from pipeline.fisheye.losses import LossWeights, project_with_calib, total_loss
+from pipeline.fisheye.checkpoint import (
+    CheckpointError,
+    TrainConfig,
+    _apply_state,
+    _arch_diff,
+    read_checkpoint,
+    save_checkpoint,
+)
+from pipeline.fisheye.losses import total_loss
 from pipeline.fisheye.model import (
-    CALIB_NAMES,
-    MODEL_KINDS,
     FisheyeConfig,
     FisheyePoseNet,
     LiftingCalibrationNet,
@@ -52,79 +55,8 @@ from pipeline.fisheye.model import (
     model_kind,
 )
 
-#: ``format`` field of fisheye checkpoints.
-CHECKPOINT_FORMAT = "posesynth-fisheye-checkpoint"
-CHECKPOINT_VERSION = 1
-
 Batch = dict[str, Any]
 BatchSource = Callable[[int], Batch] | Iterable[Batch]
-
-
-class CheckpointError(ValueError):
-    """A checkpoint cannot be used; the message names the file and the problem."""
-
-
-# --------------------------------------------------------------------------- config
-
-
-@dataclass
-class TrainConfig:
-    """Everything a training run needs besides its data (JSON-able).
-
-    Attributes:
-        kind: ``"lifting"`` (LiftingCalibrationNet on 2D joints, e.g. mocap pre-training) or
-            ``"full"`` (FisheyePoseNet on images).
-        model: the architecture.
-        loss: loss weights (see :mod:`pipeline.fisheye.losses` for units).
-        lr: Adam learning rate (paper: 5e-4).
-        batch_size: samples per step (paper: 64).
-        steps: total optimisation steps of the run (a resumed run continues up to it).
-        fraction_3d: share of samples whose 3D label is used (paper's ablation: 0.8); chosen per
-            sample id by a stable hash, so a sample keeps or lacks its 3D label for the whole run.
-        input_noise_px: lifting only: std of Gaussian noise (pixels) added to the ground-truth 2D
-            inputs (not to the L_ac targets), to mimic heatmap detections.
-        seed: seeds the initial weights, dropout and the input noise.
-        save_every: also checkpoint every n steps (0: only at the end).
-    """
-
-    kind: str = "lifting"
-    model: FisheyeConfig = field(default_factory=FisheyeConfig)
-    loss: LossWeights = field(default_factory=LossWeights)
-    lr: float = 5e-4
-    batch_size: int = 64
-    steps: int = 10_000
-    fraction_3d: float = 1.0
-    input_noise_px: float = 0.0
-    seed: int = 0
-    save_every: int = 0
-
-    def __post_init__(self) -> None:
-        if self.kind not in MODEL_KINDS:
-            raise ValueError(f"TrainConfig: kind={self.kind!r} must be one of {MODEL_KINDS}")
-        if not 0.0 <= self.fraction_3d <= 1.0:
-            raise ValueError(f"TrainConfig: fraction_3d={self.fraction_3d} must be in [0, 1]")
-        if self.lr <= 0 or self.batch_size < 1 or self.steps < 0 or self.save_every < 0 or self.input_noise_px < 0:
-            raise ValueError(f"TrainConfig: need lr > 0, batch_size >= 1, steps/save_every/input_noise_px >= 0 "
-                             f"(got lr={self.lr}, batch_size={self.batch_size}, steps={self.steps}, "
-                             f"save_every={self.save_every}, input_noise_px={self.input_noise_px})")
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-able dict (nested ``model`` and ``loss``)."""
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        out["model"] = self.model.to_dict()
-        out["loss"] = self.loss.to_dict()
-        return out
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise ValueError naming them."""
-        reject_unknown_fields(cls, data)
-        values = dict(data)
-        if "model" in values:
-            values["model"] = FisheyeConfig.from_dict(values["model"])
-        if "loss" in values:
-            values["loss"] = LossWeights.from_dict(values["loss"])
-        return cls(**values)
 
 
 # --------------------------------------------------------------------------- data parallel (torchrun)
@@ -461,257 +393,7 @@ def train(config: TrainConfig, batches: BatchSource, out: str | Path | None = No
     return TrainResult(model=model, optimizer=optimizer, step=final_step, history=history, checkpoint=ckpt)
 
 
-# --------------------------------------------------------------------------- checkpoints
-
-
-def _json_path(path: Path) -> Path:
-    if path.suffix == ".json":
-        raise CheckpointError(f"{path}: give the checkpoint's .pt file; the .json sits next to it")
-    return path.with_suffix(".json")
-
-
-def save_checkpoint(path: str | Path, model: nn.Module, config: TrainConfig,
-                    optimizer: torch.optim.Optimizer | None = None, step: int = 0,
-                    metrics: dict[str, Any] | None = None) -> Path:
-    """Write ``path`` (.pt state) and the JSON next to it, atomically; returns ``path``.
-
-    ``config.kind`` / ``config.model`` must describe ``model``.
-    """
-    path = Path(path)
-    kind = model_kind(model)
-    if kind != config.kind:
-        raise ValueError(f"save_checkpoint: model is {kind!r}, config.kind is {config.kind!r}")
-    if model.config != config.model:
-        raise ValueError("save_checkpoint: model.config differs from config.model: "
-                         + "; ".join(model.config.architecture_diff(config.model)))
-    cfg = config.to_dict()
-    state = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "kind": kind,
-        "config": cfg,
-        "step": int(step),
-        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "optimizer": optimizer.state_dict() if optimizer is not None else None,
-        "rng_state": torch.get_rng_state(),
-        "cuda_rng_state": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-    }
-    atomic_write(path, lambda tmp: torch.save(state, tmp))
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "kind": kind,
-        "weights": path.name,
-        "step": int(step),
-        "joint_names": list(load_target(config.model.joint_set).joint_names),
-        "units": {"joints_3d": "metres, OpenCV camera frame", "joints_2d": "pixels of the network input",
-                  "calib": list(CALIB_NAMES)},
-        "config": cfg,
-        "metrics": metrics or {},
-        "torch_version": torch.__version__,
-    }
-    atomic_write_json(_json_path(path), meta)
-    return path
-
-
-@dataclass
-class CheckpointData:
-    """The validated contents of a checkpoint pair."""
-
-    path: Path
-    kind: str
-    config: TrainConfig
-    step: int
-    model_state: dict[str, torch.Tensor]
-    optimizer_state: dict[str, Any] | None
-    rng_state: torch.Tensor | None
-    meta: dict[str, Any]
-    cuda_rng_state: list[torch.Tensor] | None = None
-
-
-def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> CheckpointData:
-    """Read and validate ``path`` (.pt) and its JSON; raises :class:`CheckpointError` naming the file."""
-    path = Path(path)
-    jpath = _json_path(path)
-    meta, state = read_checkpoint_pair(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
-                                       ("format", "version", "kind", "config", "step", "model"), CheckpointError,
-                                       "fisheye", map_location, jpath)
-    for key in ("kind", "config"):
-        if meta.get(key) != state[key]:
-            diff = _dict_diff(meta.get(key), state[key]) if key == "config" else f"{meta.get(key)!r} vs {state[key]!r}"
-            raise CheckpointError(f"{jpath} does not match {path.name}: {key} differs (JSON vs .pt): {diff}")
-    try:
-        config = TrainConfig.from_dict(state["config"])
-    except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: invalid config in the checkpoint: {exc}") from None
-    if state["kind"] != config.kind:
-        raise CheckpointError(f"{path}: kind {state['kind']!r} differs from config.kind {config.kind!r}")
-    if not isinstance(state["model"], dict):
-        raise CheckpointError(f"{path}: 'model' is not a state dict")
-    return CheckpointData(path=path, kind=state["kind"], config=config, step=int(state["step"]),
-                          model_state=state["model"], optimizer_state=state.get("optimizer"),
-                          rng_state=state.get("rng_state"), meta=meta, cuda_rng_state=state.get("cuda_rng_state"))
-
-
-def _dict_diff(a: Any, b: Any, prefix: str = "") -> str:
-    if isinstance(a, dict) and isinstance(b, dict):
-        out = []
-        for k in sorted(set(a) | set(b)):
-            if a.get(k) != b.get(k):
-                out.append(_dict_diff(a.get(k), b.get(k), f"{prefix}{k}."))
-        return "; ".join(out)
-    return f"{prefix.rstrip('.')}: {a!r} vs {b!r}"
-
-
-def _arch_diff(data: CheckpointData, kind: str | None, model: FisheyeConfig | None) -> list[str]:
-    diff = []
-    if kind is not None and data.kind != kind:
-        diff.append(f"kind: {data.kind!r} != {kind!r}")
-    if model is not None:
-        diff += data.config.model.architecture_diff(model)
-    return diff
-
-
-def _apply_state(model: nn.Module, state: dict[str, torch.Tensor], path: Path, prefix: str = "") -> None:
-    """Load ``state`` into ``model`` strictly, with an error naming keys and shapes that do not fit."""
-    own = model.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    shapes = [f"{k} {tuple(state[k].shape)} in the file vs {tuple(own[k].shape)} in the model"
-              for k in sorted(set(own) & set(state))
-              if not isinstance(state[k], torch.Tensor) or state[k].shape != own[k].shape]
-    if missing or unexpected or shapes:
-        parts = []
-        if missing:
-            parts.append(f"missing keys {missing[:8]}{' ...' if len(missing) > 8 else ''}")
-        if unexpected:
-            parts.append(f"unexpected keys {unexpected[:8]}{' ...' if len(unexpected) > 8 else ''}")
-        if shapes:
-            parts.append(f"shape mismatch: {'; '.join(shapes[:8])}{' ...' if len(shapes) > 8 else ''}")
-        raise CheckpointError(f"{path}: weights do not fit the {prefix}{type(model).__name__}: " + "; ".join(parts))
-    model.load_state_dict(state)
-
-
-def load_model(path: str | Path, kind: str | None = None, expect: FisheyeConfig | None = None,
-               map_location: str | torch.device = "cpu") -> tuple[nn.Module, CheckpointData]:
-    """Build the checkpoint's model and load its weights (eval mode).
-
-    ``kind`` / ``expect``: when given, the checkpoint must have this kind / architecture, else
-    :class:`CheckpointError` lists the differing fields.
-    """
-    data = read_checkpoint(path, map_location)
-    diff = _arch_diff(data, kind, expect)
-    if diff:
-        raise CheckpointError(f"{Path(path)}: architecture mismatch (checkpoint != requested): {'; '.join(diff)}")
-    model = build_model(data.kind, data.config.model)
-    _apply_state(model, data.model_state, Path(path))
-    model.to(map_location).eval()
-    return model, data
-
-
-def load_lifting_weights(model: FisheyePoseNet, path: str | Path) -> CheckpointData:
-    """Load a lifting (or full) checkpoint's lifting + calibration weights into ``model.lifting``.
-
-    Its lifting architecture (joint set and count, hidden, blocks, confidence input, calibration
-    ranges and image size) must equal the model's.
-    """
-    data = read_checkpoint(path)
-    keys = ("joint_set", "num_joints", "hidden", "num_blocks", "use_confidence", "calib_hidden", "image_size",
-            "fov_deg", "f_scale_range", "principal_range", "k1_range", "k2_range")
-    a, b = data.config.model.to_dict(), model.config.to_dict()
-    diff = [f"{k}: {a[k]!r} != {b[k]!r}" for k in keys if a[k] != b[k]]
-    if diff:
-        raise CheckpointError(f"{Path(path)}: lifting architecture mismatch (checkpoint != model): {'; '.join(diff)}")
-    state = data.model_state
-    if data.kind == "full":
-        state = {k[len("lifting."):]: v for k, v in state.items() if k.startswith("lifting.")}
-    _apply_state(model.lifting, state, Path(path), prefix="lifting part of the ")
-    return data
-
-
-# --------------------------------------------------------------------------- evaluation
-
-
-@torch.no_grad()
-def evaluate(model: nn.Module, batches: Iterable[Batch], joint_names: Sequence[str] | None = None,
-             max_batches: int | None = None) -> dict[str, Any]:
-    """MPJPE in mm (camera frame, no alignment, as in paper B) overall and per joint, plus 2D/calibration errors.
-
-    Returns a dict: ``mpjpe_mm`` (mean over samples and joints of the 3D Euclidean error),
-    ``per_joint_mm`` ({joint name: mm}), ``samples``, ``reproj_px`` (mean L2 pixel error of the
-    prediction projected with its own calibration, over joints with visibility > 0) and
-    ``calib_abs_error`` ({f, cx, cy: pixels; k1, k2}) when the batches carry ``intrinsics``, and
-    ``per_clip_mm`` (the motion clip's file stem, e.g. "09_06-run", -> mm: the per-motion-category
-    breakdown) when they carry ``clip``.
-    """
-    was_training = model.training
-    model.eval()
-    device = next(model.parameters()).device
-    names = list(joint_names) if joint_names is not None else list(load_target(model.config.joint_set).joint_names)
-    sum_joint = torch.zeros(len(names), dtype=torch.float64)
-    n = 0
-    reproj_sum, reproj_n = 0.0, 0
-    calib_sum = torch.zeros(len(CALIB_NAMES), dtype=torch.float64)
-    calib_n = 0
-    clip_sum: dict[str, float] = {}
-    clip_n: dict[str, int] = {}
-    for b, batch in enumerate(batches):
-        if max_batches is not None and b >= max_batches:
-            break
-        batch = _to(batch, device)
-        out = forward_batch(model, batch)
-        err = (out["joints_3d"] - batch["joints_3d_cam"].to(out["joints_3d"].dtype)).norm(dim=-1) * 1000.0
-        sum_joint += err.double().sum(dim=0).cpu()
-        n += err.shape[0]
-        for clip, e in zip(batch.get("clip") or [], err.double().mean(dim=1).cpu().tolist(), strict=False):
-            key = Path(str(clip)).stem or "unknown"
-            clip_sum[key] = clip_sum.get(key, 0.0) + e
-            clip_n[key] = clip_n.get(key, 0) + 1
-        vis = batch["visibility"] > 0
-        uv = project_with_calib(out["joints_3d"], out["calib"])
-        d = (uv - batch["joints_2d"].to(uv.dtype)).norm(dim=-1)
-        reproj_sum += float(d[vis].double().sum())
-        reproj_n += int(vis.sum())
-        if "intrinsics" in batch:
-            gt = batch["intrinsics"][:, [0, 2, 3, 4, 5]].to(out["calib"].dtype)
-            calib_sum += (out["calib"] - gt).abs().double().sum(dim=0).cpu()
-            calib_n += gt.shape[0]
-    if was_training:
-        model.train()
-    if n == 0:
-        raise ValueError("evaluate: no samples")
-    per_joint = (sum_joint / n).tolist()
-    result: dict[str, Any] = {
-        "mpjpe_mm": float(sum_joint.sum() / (n * len(names))),
-        "per_joint_mm": {name: float(v) for name, v in zip(names, per_joint, strict=True)},
-        "samples": n,
-        "reproj_px": reproj_sum / reproj_n if reproj_n else math.nan,
-    }
-    if clip_n:
-        result["per_clip_mm"] = {k: clip_sum[k] / clip_n[k] for k in sorted(clip_n)}
-    if calib_n:
-        result["calib_abs_error"] = {k: float(v) for k, v in zip(CALIB_NAMES, (calib_sum / calib_n).tolist(),
-                                                                   strict=True)}
-    return result
-
-
 __all__ = [
-    "CHECKPOINT_FORMAT",
-    "CheckpointData",
-    "CheckpointError",
-    "PooledBatches",
-    "StepLoader",
-    "TrainConfig",
-    "TrainResult",
-    "evaluate",
-    "forward_batch",
-    "has_3d_mask",
-    "load_lifting_weights",
-    "load_model",
-    "make_optimizer",
-    "read_checkpoint",
-    "save_checkpoint",
-    "subset_batch",
-    "train",
-    "train_step",
+    "PooledBatches", "StepLoader", "TrainResult", "forward_batch", "has_3d_mask", "make_optimizer", "subset_batch",
+    "train", "train_step"
 ]

@@ -15,9 +15,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from pipeline.fisheye.checkpoint import TrainConfig
 from pipeline.fisheye.mocap_pretrain import MocapPairs
 from pipeline.fisheye.model import FisheyeConfig
-from pipeline.fisheye.train import PooledBatches, TrainConfig, train
+from pipeline.fisheye.train import PooledBatches, train
 
 out = Path(sys.argv[1])
 torch.set_num_threads(1)

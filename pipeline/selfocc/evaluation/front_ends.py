@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.selfocc.front_end.crops import box_from_joints
 from pipeline.selfocc.front_end.detect import detect_2d, load_front_end
-from pipeline.selfocc.front_end.part_detector import box_from_joints
 
 
 def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,

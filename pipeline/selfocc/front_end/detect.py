@@ -50,15 +50,8 @@ from typing import Any
 import numpy as np
 
 from datagen.dataset_io import read_image
-from pipeline.selfocc.front_end.part_detector import (
-    PartDetector,
-    apply_affine,
-    cells_to_crop,
-    crop_transform,
-    invert_affine,
-    load_part_detector,
-    warp_crop,
-)
+from pipeline.selfocc.front_end.crops import apply_affine, cells_to_crop, crop_transform, invert_affine, warp_crop
+from pipeline.selfocc.front_end.part_detector import PartDetector, load_part_detector
 from pipeline.selfocc.front_end.types import FRONT_ENDS, NUM_JOINTS, Detection2D
 
 #: Heatmap floor of the log-score maps.
@@ -211,7 +204,7 @@ def load_front_end(model_dir: str | Path) -> tuple[PartDetector, Any]:
     Raises ``PartDetectorCheckpointError`` for a bad detector file and ValueError naming
     ``pictorial.npz`` when it is missing or unreadable.
     """
-    from pipeline.selfocc.front_end.pictorial import PictorialModel
+    from pipeline.selfocc.front_end.pictorial_model import PictorialModel
 
     d = Path(model_dir)
     detector = load_part_detector(d / "part_detector.pt")

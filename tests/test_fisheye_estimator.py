@@ -18,28 +18,20 @@ from datagen.cameras import KannalaBrandt, equidistant_focal, from_dict
 from datagen.estimate_file import validate_estimate
 from datagen.paths import data_dir
 from pipeline.cli.fisheye import main as cli_main
+from pipeline.common.heatmaps import heatmap_targets, heatmap_to_pixels, soft_argmax
+from pipeline.common.nets import ResNet
 from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifting_weights, load_model, save_checkpoint
 from pipeline.fisheye.estimate import estimate_image, letterbox
 from pipeline.fisheye.evaluate import evaluate
-from pipeline.fisheye.losses import (
-    LossWeights,
-    heatmap_targets,
-    pose3d_loss,
-    project_with_calib,
-    reprojection_loss,
-    total_loss,
-)
+from pipeline.fisheye.losses import LossWeights, pose3d_loss, project_with_calib, reprojection_loss, total_loss
 from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
 from pipeline.fisheye.model import (
     FisheyeConfig,
     FisheyePoseNet,
     LiftingCalibrationNet,
-    ResNet,
-    heatmap_to_pixels,
     lifting_inputs,
     normalised_to_pixels,
     pixels_to_normalised,
-    soft_argmax,
 )
 from pipeline.fisheye.train import PooledBatches, StepLoader, has_3d_mask, train
 

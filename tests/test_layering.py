@@ -278,6 +278,31 @@ def test_datagen_does_not_import_pipeline() -> None:
         imp.where() for imp in bad)
 
 
+#: The two estimators share code only through ``pipeline.common``; the command lines
+#: (``pipeline.cli``) sit on top of both.
+ESTIMATOR_PACKAGES = ("pipeline.selfocc", "pipeline.fisheye")
+
+
+def _package_of(module: str) -> str | None:
+    name = module.split(":")[0]
+    return next((p for p in ESTIMATOR_PACKAGES if name == p or name.startswith(p + ".")), None)
+
+
+def test_estimators_do_not_import_each_other() -> None:
+    bad = [imp for imp in graph().imports
+           if _package_of(imp.module) and _package_of(imp.target)
+           and _package_of(imp.module) != _package_of(imp.target)]
+    assert not bad, ("pipeline.selfocc and pipeline.fisheye import each other (share code through "
+                     "pipeline.common):\n" + "\n".join(imp.where() for imp in bad))
+
+
+def test_pipeline_common_imports_no_estimator() -> None:
+    bad = [imp for imp in graph().imports
+           if imp.module.split(":")[0].startswith("pipeline.common")
+           and imp.target.split(".")[:2] in (["pipeline", "selfocc"], ["pipeline", "fisheye"], ["pipeline", "cli"])]
+    assert not bad, "pipeline.common imports an estimator or the CLI:\n" + "\n".join(imp.where() for imp in bad)
+
+
 def test_no_import_cycles() -> None:
     edges = graph().edges()
     reports = []

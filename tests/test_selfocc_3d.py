@@ -22,6 +22,7 @@ import pytest
 from scipy.optimize import check_grad
 from scipy.stats import multivariate_normal
 
+from pipeline.common.metrics import mpjpe, procrustes_align
 from pipeline.selfocc.stage3d import data, lift
 from pipeline.selfocc.stage3d.estimator import SelfOcc3D, SelfOcc3DConfig, evaluate
 from pipeline.selfocc.stage3d.twin_gp import CascadedTGP, TwinGP, gaussian_kernel, tgp_objective
@@ -345,7 +346,7 @@ def test_lift_ground_truth_2d_recovers_the_3d_pose(train, heldout) -> None:
             synth = [(o, heldout.pixels[(v0 + o) % 16, i] * 0.37 + 11.0) for o in order]   # any scale/shift
             res = lift.lift(heldout.pixels[v0, i], K, v0, synth, train.bones, model, lim)
             gt = heldout.joints_cam[v0, i]
-            errs.append(lift.mpjpe(lift.procrustes_align(res.joints_3d_cam, gt), gt))
+            errs.append(mpjpe(procrustes_align(res.joints_3d_cam, gt), gt))
             assert np.allclose((res.joints_3d_cam / res.joints_3d_cam[:, 2:]) @ K.T[:, :2], heldout.pixels[v0, i],
                                atol=1e-6)   # the 3D pose reprojects onto the input
     assert np.mean(errs) < 0.035 and np.percentile(errs, 90) < 0.06, (np.mean(errs), np.max(errs))
@@ -357,8 +358,8 @@ def test_procrustes_and_mpjpe() -> None:
     a = 0.7
     R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
     Y = X @ R.T + np.array([1.0, 2.0, 3.0])
-    assert lift.mpjpe(lift.procrustes_align(X, Y), Y) < 1e-9
-    assert lift.mpjpe(lift.procrustes_align(2 * X, Y, scale=True), Y) < 1e-9
+    assert mpjpe(procrustes_align(X, Y), Y) < 1e-9
+    assert mpjpe(procrustes_align(2 * X, Y, scale=True), Y) < 1e-9
 
 
 # --------------------------------------------------------------------------- the whole 3D stage

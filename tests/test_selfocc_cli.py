@@ -31,11 +31,11 @@ import pytest
 from datagen.estimate_file import read_estimate
 from datagen.rigs import external_camera
 from pipeline.cli.main import main as pipeline_main
+from pipeline.common.metrics import mpjpe, procrustes_align
 from pipeline.selfocc.estimate import DEFAULT_HFOV_DEG, default_camera
 from pipeline.selfocc.evaluation.evaluate import view_azimuth_deg, view_class_of_azimuth
 from pipeline.selfocc.stage3d import data
 from pipeline.selfocc.stage3d.estimator import SelfOcc3D, SelfOcc3DConfig
-from pipeline.selfocc.stage3d.lift import mpjpe, procrustes_align
 from pipeline.selfocc.stage3d.model_io import ModelFileError, load_stage3d, model_files, save_stage3d
 from tests.data_sample import SELFOCC_TRAIN_CLIPS, selfocc_clips
 

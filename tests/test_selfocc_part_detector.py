@@ -19,8 +19,8 @@ import torch
 from datagen.dataset_io import DatasetError
 from datagen.mocap import load_target
 from pipeline.common.dataset import PoseDataset
-from pipeline.fisheye.losses import heatmap_targets
-from pipeline.fisheye.model import ResNet, heatmap_to_pixels
+from pipeline.common.heatmaps import heatmap_targets, heatmap_to_pixels
+from pipeline.common.nets import ResNet
 from pipeline.selfocc.front_end.crops import (
     apply_affine,
     box_from_coco,

@@ -18,7 +18,8 @@ import pytest
 
 from datagen import mocap
 from datagen.paths import REPO_ROOT, data_path
-from pipeline.selfocc.evaluation.pck_tables import HUMANEVA15, group_pck, pck, pck_table_markdown, write_pck_csv
+from pipeline.common.metrics import HUMANEVA15, group_pck, pck
+from pipeline.selfocc.evaluation.pck_tables import pck_table_markdown, write_pck_csv
 from pipeline.selfocc.evaluation.photos import evaluate_photos, load_coco, load_mpii, pck_rows, read_rgb
 from pipeline.selfocc.front_end.types import Detection2D
 

@@ -26,11 +26,12 @@ import torch
 from datagen.atomic import atomic_write_json
 from datagen.cameras import FisheyeSampler
 from datagen.paths import input_file
+from pipeline.common.nets import BACKBONES
 from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifting_weights, load_model
 from pipeline.fisheye.evaluate import evaluate
 from pipeline.fisheye.losses import AC_KINDS, LossWeights
 from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
-from pipeline.fisheye.model import BACKBONES, FisheyeConfig, FisheyePoseNet
+from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet
 from pipeline.fisheye.train import StepLoader, train
 
 #: ``--data`` value that selects mocap pairs (lifting pre-training / evaluation without images).

@@ -39,6 +39,7 @@ import torch
 
 from datagen.cameras import kannala_brandt_project
 from pipeline.common.checkpoints import reject_unknown_fields
+from pipeline.common.heatmaps import heatmap_loss, heatmap_targets
 from pipeline.fisheye.model import CalibrationParameterisation
 
 #: Loss kinds of the auto-calibration loss.
@@ -87,50 +88,6 @@ class LossWeights:
         """Inverse of :meth:`to_dict`; unknown keys raise ValueError naming them."""
         reject_unknown_fields(cls, data)
         return cls(**data)
-
-
-# --------------------------------------------------------------------------- heatmaps
-
-
-def heatmap_targets(joints_2d: torch.Tensor, visibility: torch.Tensor, image_size: tuple[int, int],
-                    heatmap_size: tuple[int, int], sigma: float = 2.0,
-                    window: int = 13) -> tuple[torch.Tensor, torch.Tensor]:
-    """Gaussian target heatmaps for 2D joints.
-
-    Each joint's Gaussian is centred at its exact (sub-cell) position on the heatmap grid and cut
-    to the ``window`` x ``window`` cells around the nearest cell (13 x 13 = +-3 sigma for sigma 2);
-    its value is 1 where the joint falls on a cell centre.
-
-    Args:
-        joints_2d: (B, J, 2) pixels of an image of ``image_size`` (W, H), OpenCV convention.
-        visibility: (B, J) label visibility (0 outside the image, 1 occluded, 2 visible).
-        image_size, heatmap_size: (W, H) and (w, h); heatmap cell i covers image pixels
-            [s i - 0.5, s (i + 1) - 0.5) with s = W / w.
-
-    Returns:
-        ``(targets, weights)``: (B, J, h, w) float targets and (B, J) weights, 1 for joints with
-        visibility > 0 whose nearest cell lies on the grid, else 0 (their target is all zero).
-    """
-    W, H = image_size
-    w, h = heatmap_size
-    radius = window // 2
-    mu = (joints_2d + 0.5) * joints_2d.new_tensor([w / W, h / H]) - 0.5  # (B, J, 2) in cells
-    centre = torch.floor(mu + 0.5)
-    xs = torch.arange(w, dtype=joints_2d.dtype, device=joints_2d.device)
-    ys = torch.arange(h, dtype=joints_2d.dtype, device=joints_2d.device)
-    dx = xs - mu[..., 0:1]
-    dy = ys - mu[..., 1:2]
-    gx = torch.exp(-dx * dx / (2 * sigma * sigma)) * ((xs - centre[..., 0:1]).abs() <= radius)
-    gy = torch.exp(-dy * dy / (2 * sigma * sigma)) * ((ys - centre[..., 1:2]).abs() <= radius)
-    on_grid = (centre[..., 0] >= 0) & (centre[..., 0] <= w - 1) & (centre[..., 1] >= 0) & (centre[..., 1] <= h - 1)
-    weights = ((visibility > 0) & on_grid & torch.isfinite(mu).all(dim=-1)).to(joints_2d.dtype)
-    targets = gy[..., :, None] * gx[..., None, :] * weights[..., None, None]
-    return torch.nan_to_num(targets), weights
-
-
-def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Mean over (B, J, h, w) of weights * (pred - target)^2 (Simple-Baselines style MSE)."""
-    return ((pred - target) ** 2 * weights[..., None, None]).mean()
 
 
 # --------------------------------------------------------------------------- 3D and reprojection
@@ -234,13 +191,6 @@ def total_loss(outputs: dict[str, torch.Tensor], batch: dict[str, Any], weights:
 
 
 __all__ = [
-    "AC_KINDS",
-    "LossWeights",
-    "calibration_loss",
-    "heatmap_loss",
-    "heatmap_targets",
-    "pose3d_loss",
-    "project_with_calib",
-    "reprojection_loss",
-    "total_loss",
+    "AC_KINDS", "LossWeights", "calibration_loss", "pose3d_loss", "project_with_calib", "reprojection_loss",
+    "total_loss"
 ]

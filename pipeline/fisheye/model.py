@@ -39,11 +39,11 @@ from torch import nn
 
 from datagen.cameras import CameraModelError, FisheyeSampler, check_monotonic, equidistant_focal
 from pipeline.common.checkpoints import reject_unknown_fields
+from pipeline.common.heatmaps import heatmap_to_pixels, soft_argmax
+from pipeline.common.nets import BACKBONES, ResNet, deconv_head
 
 #: Order of the calibration vector ``calib`` (B, 5).
 CALIB_NAMES = ("f", "cx", "cy", "k1", "k2")
-#: Backbone depths that can be built.
-BACKBONES = (18, 34, 50)
 #: ImageNet normalisation applied inside the network (inputs are RGB in [0, 1]).
 _MEAN = (0.485, 0.456, 0.406)
 _STD = (0.229, 0.224, 0.225)
@@ -221,36 +221,6 @@ def lifting_inputs(joints_2d: torch.Tensor, visibility: torch.Tensor,
     return xy, conf
 
 
-def soft_argmax(heatmaps: torch.Tensor, beta: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Differentiable peak location of heatmaps.
-
-    Args:
-        heatmaps: (B, J, h, w).
-        beta: inverse temperature: weights are softmax(beta * heatmap) over the h x w cells.
-
-    Returns:
-        ``(coords, confidence)``: (B, J, 2) expected (x, y) in heatmap cells (0 = centre of the
-        first cell) and (B, J) the heatmap maxima clamped to [0, 1].
-    """
-    B, J, h, w = heatmaps.shape
-    flat = heatmaps.reshape(B, J, h * w)
-    weights = torch.softmax(beta * flat, dim=-1).reshape(B, J, h, w)
-    xs = torch.arange(w, dtype=heatmaps.dtype, device=heatmaps.device)
-    ys = torch.arange(h, dtype=heatmaps.dtype, device=heatmaps.device)
-    x = (weights.sum(dim=2) * xs).sum(dim=-1)
-    y = (weights.sum(dim=3) * ys).sum(dim=-1)
-    conf = flat.amax(dim=-1).clamp(0.0, 1.0)
-    return torch.stack([x, y], dim=-1), conf
-
-
-def heatmap_to_pixels(coords: torch.Tensor, heatmap_size: tuple[int, int],
-                      image_size: tuple[int, int]) -> torch.Tensor:
-    """Heatmap cells (..., 2) -> pixels of the input image (cell i covers pixels [s i - 0.5, s (i+1) - 0.5))."""
-    sx = image_size[0] / heatmap_size[0]
-    sy = image_size[1] / heatmap_size[1]
-    return (coords + 0.5) * coords.new_tensor([sx, sy]) - 0.5
-
-
 # --------------------------------------------------------------------------- calibration
 
 
@@ -378,145 +348,6 @@ class LiftingCalibrationNet(nn.Module):
         return {"joints_3d": joints_3d, "calib": self.calib_param(raw), "calib_raw": raw}
 
 
-# --------------------------------------------------------------------------- ResNet backbone
-
-
-def _conv3x3(cin: int, cout: int, stride: int = 1) -> nn.Conv2d:
-    return nn.Conv2d(cin, cout, 3, stride=stride, padding=1, bias=False)
-
-
-class BasicBlock(nn.Module):
-    """ResNet-18/34 block: two 3x3 convolutions and a shortcut."""
-
-    expansion = 1
-
-    def __init__(self, cin: int, planes: int, stride: int = 1, downsample: nn.Module | None = None) -> None:
-        super().__init__()
-        self.conv1 = _conv3x3(cin, planes, stride)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = _conv3x3(planes, planes)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU(inplace=True)
-        self.downsample = downsample
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, cin, h, w) -> (B, planes, h / stride, w / stride)."""
-        identity = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
-        return self.relu(out + identity)
-
-
-class Bottleneck(nn.Module):
-    """ResNet-50 block: 1x1 -> 3x3 (stride here, as in torchvision's v1.5) -> 1x1 (x4 channels)."""
-
-    expansion = 4
-
-    def __init__(self, cin: int, planes: int, stride: int = 1, downsample: nn.Module | None = None) -> None:
-        super().__init__()
-        self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = _conv3x3(planes, planes, stride)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.conv3 = nn.Conv2d(planes, planes * 4, 1, bias=False)
-        self.bn3 = nn.BatchNorm2d(planes * 4)
-        self.relu = nn.ReLU(inplace=True)
-        self.downsample = downsample
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, cin, h, w) -> (B, 4 planes, h / stride, w / stride)."""
-        identity = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.relu(self.bn2(self.conv2(out)))
-        out = self.bn3(self.conv3(out))
-        return self.relu(out + identity)
-
-
-_RESNET_SPECS: dict[int, tuple[type[BasicBlock] | type[Bottleneck], tuple[int, int, int, int]]] = {
-    18: (BasicBlock, (2, 2, 2, 2)),
-    34: (BasicBlock, (3, 4, 6, 3)),
-    50: (Bottleneck, (3, 4, 6, 3)),
-}
-
-
-class ResNet(nn.Module):
-    """Standard ResNet-18/34/50 feature extractor (no classifier): (B, 3, H, W) -> (B, C, H/s, W/s).
-
-    ``stages`` (1..4, default 4) stops after ``layer<stages>``: the output stride s is
-    2 ** (stages + 1) (32 for the full network, 16 with ``stages=3``) and ``out_channels`` is
-    64 * 2 ** (stages - 1) * expansion. Layers after the last stage are not built (no such keys
-    in the state dict). Randomly initialised (He init, BN weight 1 / bias 0); no pretrained
-    weights are bundled.
-    """
-
-    def __init__(self, depth: int, stages: int = 4) -> None:
-        super().__init__()
-        if depth not in _RESNET_SPECS:
-            raise ValueError(f"ResNet depth {depth} not supported; choose one of {BACKBONES}")
-        if stages not in (1, 2, 3, 4):
-            raise ValueError(f"ResNet stages={stages!r} must be 1, 2, 3 or 4")
-        block, layers = _RESNET_SPECS[depth]
-        self.stages = stages
-        self.conv1 = nn.Conv2d(3, 64, 7, stride=2, padding=3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
-        self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
-        self._cin = 64
-        for i in range(stages):
-            planes = 64 * 2**i
-            setattr(self, f"layer{i + 1}", self._make_layer(block, planes, layers[i], 1 if i == 0 else 2))
-        self.out_channels = 64 * 2 ** (stages - 1) * block.expansion
-        for m in self.modules():
-            if isinstance(m, nn.Conv2d):
-                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-            elif isinstance(m, nn.BatchNorm2d):
-                nn.init.ones_(m.weight)
-                nn.init.zeros_(m.bias)
-
-    def _make_layer(self, block: type[BasicBlock] | type[Bottleneck], planes: int, n: int,
-                    stride: int) -> nn.Sequential:
-        downsample = None
-        if stride != 1 or self._cin != planes * block.expansion:
-            downsample = nn.Sequential(nn.Conv2d(self._cin, planes * block.expansion, 1, stride=stride, bias=False),
-                                       nn.BatchNorm2d(planes * block.expansion))
-        blocks = [block(self._cin, planes, stride, downsample)]
-        self._cin = planes * block.expansion
-        blocks += [block(self._cin, planes) for _ in range(1, n)]
-        return nn.Sequential(*blocks)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) normalised image -> (B, out_channels, H/s, W/s) (s = 32 for 4 stages)."""
-        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        for i in range(self.stages):
-            x = getattr(self, f"layer{i + 1}")(x)
-        return x
-
-
-def deconv_head(cin: int, layers: int, channels: int, num_joints: int) -> tuple[nn.Sequential, nn.Conv2d]:
-    """Simple-Baselines heatmap head: ``layers`` x (4x4 stride-2 ConvTranspose2d, BN, ReLU) + 1x1 conv.
-
-    Each deconvolution doubles the resolution; the returned ``(deconv, head)`` map (B, cin, h, w)
-    features to (B, num_joints, h 2**layers, w 2**layers) heatmaps. Deconvolution and head weights
-    start as N(0, 0.001^2), BN weight 1 / bias 0, head bias 0.
-    """
-    mods: list[nn.Module] = []
-    for _ in range(layers):
-        mods += [nn.ConvTranspose2d(cin, channels, 4, stride=2, padding=1, bias=False),
-                 nn.BatchNorm2d(channels), nn.ReLU(inplace=True)]
-        cin = channels
-    deconv = nn.Sequential(*mods)
-    head = nn.Conv2d(cin, num_joints, 1)
-    for m in deconv.modules():
-        if isinstance(m, nn.ConvTranspose2d):
-            nn.init.normal_(m.weight, std=0.001)
-        elif isinstance(m, nn.BatchNorm2d):
-            nn.init.ones_(m.weight)
-            nn.init.zeros_(m.bias)
-    nn.init.normal_(head.weight, std=0.001)
-    nn.init.zeros_(head.bias)
-    return deconv, head
-
-
 # --------------------------------------------------------------------------- full network
 
 
@@ -587,21 +418,7 @@ def model_kind(model: nn.Module) -> str:
 
 
 __all__ = [
-    "BACKBONES",
-    "CALIB_NAMES",
-    "MODEL_KINDS",
-    "CalibrationParameterisation",
-    "FisheyeConfig",
-    "FisheyePoseNet",
-    "LiftingCalibrationNet",
-    "ResNet",
-    "build_model",
-    "calib_to_intrinsics",
-    "deconv_head",
-    "heatmap_to_pixels",
-    "lifting_inputs",
-    "model_kind",
-    "normalised_to_pixels",
-    "pixels_to_normalised",
-    "soft_argmax",
+    "CALIB_NAMES", "MODEL_KINDS", "CalibrationParameterisation", "FisheyeConfig", "FisheyePoseNet",
+    "LiftingCalibrationNet", "build_model", "calib_to_intrinsics", "lifting_inputs", "model_kind",
+    "normalised_to_pixels", "pixels_to_normalised"
 ]

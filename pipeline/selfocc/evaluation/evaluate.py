@@ -39,9 +39,9 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.common.metrics import procrustes_align
 from pipeline.selfocc.stage3d import data
 from pipeline.selfocc.stage3d.estimator import SelfOcc3D
-from pipeline.selfocc.stage3d.lift import procrustes_align
 from pipeline.selfocc.stage3d.view_classifier import circular_view_error
 
 #: Paper A, Table 2 (HumanEva-I, walking / jogging, subjects S1-S3, mm) and section 4.2's summary.

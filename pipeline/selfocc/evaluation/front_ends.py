@@ -27,7 +27,7 @@ def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
     from tqdm import tqdm
 
     from pipeline.common.dataset import PoseDataset
-    from pipeline.selfocc.evaluation.pck_tables import group_pck, pck
+    from pipeline.common.metrics import group_pck, pck
 
     detector, pictorial = load_front_end(model_dir)
     ds = PoseDataset(data, joint_set="humaneva15", load_images=True)

@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from datagen.atomic import atomic_write_text
+from pipeline.common.metrics import GROUPS
 from pipeline.selfocc.evaluation.front_ends import evaluate_front_ends
-from pipeline.selfocc.evaluation.pck_tables import GROUPS, pck_table_markdown
+from pipeline.selfocc.evaluation.pck_tables import pck_table_markdown
 from pipeline.selfocc.evaluation.photos import _front_end, evaluate_photos, load_coco, load_mpii, pck_rows
 
 FRONT_ENDS = ("parts", "parts+selfocc", "mediapipe")

@@ -44,7 +44,7 @@ import numpy as np
 
 from datagen.atomic import read_json
 from datagen.paths import data_path
-from pipeline.selfocc.evaluation.pck_tables import HUMANEVA15, group_pck
+from pipeline.common.metrics import HUMANEVA15, group_pck
 from pipeline.selfocc.front_end.types import Detection2D
 
 #: A person is kept only with at least this many labelled HumanEva-15 joints.

@@ -22,7 +22,7 @@ cells, so the two terms are on the same log scale).
 
 Coordinates (exact, no rounding other than the pictorial inference's integer cells):
 map cell c -> crop pixel ``(c + 0.5) * 4 - 0.5`` (the convention of
-``pipeline.fisheye.losses.heatmap_targets`` / ``pipeline.fisheye.model.heatmap_to_pixels``) ->
+``pipeline.common.heatmaps.heatmap_targets`` / ``pipeline.common.heatmaps.heatmap_to_pixels``) ->
 full-image pixel through the inverse of the crop affine
 (:func:`~pipeline.selfocc.front_end.part_detector.crop_transform`). The pictorial inference returns
 integer cells; each part not flagged occluded is then moved a quarter cell towards its higher

@@ -24,11 +24,11 @@ pixel (u, v) covers [u - 0.5, u + 0.5) x [v - 0.5, v + 0.5). Boxes ``(x0, y0, x1
 continuous coordinates in that convention (the whole W x H image is (-0.5, -0.5, W - 0.5,
 H - 0.5)). Heatmap cell i covers crop pixels [s i - 0.5, s (i + 1) - 0.5) with s = crop size /
 map size = 4, i.e. cell -> crop pixel ``(c + 0.5) s - 0.5`` (the convention of
-:func:`pipeline.fisheye.losses.heatmap_targets` and :func:`pipeline.fisheye.model.heatmap_to_pixels`).
+:func:`pipeline.common.heatmaps.heatmap_targets` and :func:`pipeline.common.heatmaps.heatmap_to_pixels`).
 
 Targets: unit-peak Gaussians of sigma :data:`HEATMAP_SIGMA` = 1.5 cells (6 crop pixels) cut to a
-9 x 9 window (+-3 sigma), from :func:`pipeline.fisheye.losses.heatmap_targets`, and its MSE
-:func:`pipeline.fisheye.losses.heatmap_loss`. Sigma 1.5 on 32 x 32 is a little wider than the
+9 x 9 window (+-3 sigma), from :func:`pipeline.common.heatmaps.heatmap_targets`, and its MSE
+:func:`pipeline.common.heatmaps.heatmap_loss`. Sigma 1.5 on 32 x 32 is a little wider than the
 Simple-Baselines ratio (sigma 2 on 64 x 64 would be 1 cell here): the score maps feed the
 pictorial-structures search, which wants smooth peaks, and the short CPU training converges
 faster on the wider target. Occluded joints (visibility 1) are positives (their position is
@@ -57,7 +57,7 @@ from torch import nn
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
 from pipeline.common.checkpoints import read_checkpoint_pair, reject_unknown_fields
-from pipeline.fisheye.model import ResNet, deconv_head
+from pipeline.common.nets import ResNet, deconv_head
 
 #: ``format`` field of part-detector checkpoints.
 CHECKPOINT_FORMAT = "posesynth-selfocc-part-detector"

@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from datagen.atomic import atomic_write
 from datagen.mocap import load_target
-from pipeline.fisheye.losses import heatmap_loss, heatmap_targets
+from pipeline.common.heatmaps import heatmap_loss, heatmap_targets
 from pipeline.selfocc.front_end.crops import apply_affine, box_from_joints, crop_to_cells, crop_transform, warp_crop
 from pipeline.selfocc.front_end.part_detector import (
     CHECKPOINT_FORMAT,

@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from datagen.cameras import CameraModel, Pinhole, from_dict
+from pipeline.common.metrics import mpjpe, procrustes_align
 from pipeline.selfocc.stage3d import data
-from pipeline.selfocc.stage3d.lift import BoneAngleLimits, LiftResult, centred_pixels, lift, mpjpe, procrustes_align
+from pipeline.selfocc.stage3d.lift import BoneAngleLimits, LiftResult, centred_pixels, lift
 from pipeline.selfocc.stage3d.twin_gp import CascadedTGP
 from pipeline.selfocc.stage3d.view_classifier import ViewClassifier, circular_view_error
 

@@ -525,23 +525,3 @@ def lift(pixels: np.ndarray, K: np.ndarray, view: int, synthetic_views: Iterable
     return LiftResult(joints_3d_cam=joints_v @ R_c, root_depth=Z, lengths_m=ln * Z, dz_factorised=dz * Z,
                       signs=signs, sign_source=source, ambiguous_initial=amb0.ambiguous,
                       views_used=[v.offset for v in views], length_shortfall=short)
-
-
-# --------------------------------------------------------------------------- evaluation
-
-
-def procrustes_align(pred: np.ndarray, gt: np.ndarray, scale: bool = False) -> np.ndarray:
-    """``pred (J, 3)`` rigidly aligned to ``gt`` (rotation + translation, and scale when asked; Kabsch/Umeyama)."""
-    mp, mg = pred.mean(axis=0), gt.mean(axis=0)
-    P, G = pred - mp, gt - mg
-    U, S, Vt = np.linalg.svd(P.T @ G)
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.diag([1.0, 1.0, d])
-    R = U @ D @ Vt                      # P @ R ~ G
-    s = float(np.sum(S * np.diag(D)) / np.sum(P * P)) if scale else 1.0
-    return s * P @ R + mg
-
-
-def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
-    """Mean per-joint position error (units of the inputs, metres here)."""
-    return float(np.linalg.norm(np.asarray(pred) - np.asarray(gt), axis=-1).mean())

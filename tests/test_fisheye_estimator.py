@@ -515,7 +515,8 @@ def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> No
     """Mirrored samples: the mirrored 3D joints through the mirrored lens project onto the mirrored 2D joints,
     and the image is flipped (checked at the pixels of a joint)."""
     from datagen.cameras import KannalaBrandt
-    from pipeline.fisheye.experiment import _augmented, load_pool, mirror_permutation
+    from pipeline.common.mirror import mirror_permutation
+    from pipeline.fisheye.experiment import _augmented, load_pool
     from pipeline.fisheye.train import PooledBatches, subset_batch
     from tests.fixtures_dataset import make_synthetic_dataset
 

@@ -20,6 +20,7 @@ from datagen.dataset_io import DatasetError
 from datagen.mocap import load_target
 from pipeline.common.dataset import PoseDataset
 from pipeline.common.heatmaps import heatmap_targets, heatmap_to_pixels
+from pipeline.common.mirror import mirror_permutation
 from pipeline.common.nets import ResNet
 from pipeline.selfocc.front_end.crops import (
     apply_affine,
@@ -36,7 +37,6 @@ from pipeline.selfocc.front_end.part_detector import (
     PartDetector,
     PartDetectorCheckpointError,
     PartDetectorConfig,
-    flip_permutation,
     load_part_detector,
     read_part_detector,
     save_part_detector,
@@ -85,7 +85,7 @@ def _eval_set(dataset: Path, config: PartDetectorConfig) -> tuple[torch.Tensor, 
     """Un-augmented crops of every fake sample (independent of the training batches)."""
     ds = PoseDataset(dataset, joint_set="humaneva15")
     rng = np.random.default_rng(0)
-    perm = flip_permutation(NAMES)
+    perm = mirror_permutation(NAMES)
     crops, joints, vis = [], [], []
     for i in range(len(ds)):
         s = ds[i]
@@ -156,7 +156,7 @@ def test_boxes_and_flip_augmentation(dataset: Path) -> None:
     j = np.array([[10.0, 20.0], [30.0, 60.0], [np.nan, 0.0], [500.0, 500.0]])
     b = box_from_joints(j, np.array([True, True, True, False]))
     assert b == pytest.approx((8.0, 16.0, 32.0, 64.0))  # extent 20 x 40 padded 10 % per side
-    perm = flip_permutation(NAMES)
+    perm = mirror_permutation(NAMES)
     assert [NAMES[i] for i in perm][:9] == ["pelvis", "thorax", "head", "r_shoulder", "r_elbow", "r_wrist",
                                              "l_shoulder", "l_elbow", "l_wrist"]
     s = PoseDataset(dataset, joint_set="humaneva15")[0]

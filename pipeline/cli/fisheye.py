@@ -26,6 +26,7 @@ import torch
 from datagen.atomic import atomic_write_json
 from datagen.cameras import FisheyeSampler
 from datagen.paths import input_file
+from pipeline.common.models import checkpoint_or_default
 from pipeline.common.nets import BACKBONES
 from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifting_weights, load_model
 from pipeline.fisheye.evaluate import evaluate
@@ -121,18 +122,6 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _checkpoint(path: Path | None) -> Path:
-    """``--checkpoint``, or the shipped model (FileNotFoundError naming it when it is not there)."""
-    if path is not None:
-        return path
-    from pipeline.common.models import default_checkpoint
-
-    default = default_checkpoint("fisheye")
-    if not default.is_file():
-        raise FileNotFoundError(f"no --checkpoint given and the shipped model {default} does not exist")
-    return default
-
-
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``evaluate``."""
     p.add_argument("--checkpoint", type=Path, default=None,
@@ -152,7 +141,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     """``evaluate``: MPJPE (mm, camera frame, no alignment) overall and per joint."""
     try:
-        args.checkpoint = _checkpoint(args.checkpoint)
+        args.checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
         model, data = load_model(args.checkpoint, map_location=args.device)
         if args.data == MOCAP:
             held = HELD_OUT_CLIPS if args.test_clips is None else tuple(args.test_clips)
@@ -199,7 +188,8 @@ def run_estimate(args: argparse.Namespace) -> int:
 
     try:
         camera = json.loads(args.camera.read_text()) if args.camera is not None else None
-        model, data = load_model(_checkpoint(args.checkpoint), kind="full", map_location=args.device)
+        checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
+        model, data = load_model(checkpoint, kind="full", map_location=args.device)
         est = estimate_image(model, read_image(args.image), image=str(args.image.resolve()), camera=camera,
                              confidence_threshold=confidence_threshold(data.meta))
         write_estimate(args.out, est)  # validates (raises EstimateFileError, a ValueError) and adds parents

@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 
 from datagen.atomic import atomic_write_json
+from pipeline.common.checkpoints import checkpoint_json_path
 from pipeline.selfocc.front_end import part_detector
 from pipeline.selfocc.front_end.part_detector_training import train_part_detector
 
@@ -27,7 +28,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     out = train_part_detector(args.data, Path(args.out), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                               seed=args.seed, progress=not args.no_progress, resume=not args.fresh,
                               save_every=args.save_every, stop_at=args.stop_at)
-    meta = json.loads(out.with_suffix(".json").read_text())
+    meta = json.loads(checkpoint_json_path(out).read_text())
     losses = meta.get("losses") or [{}]
     print(json.dumps({"checkpoint": str(out), "step": meta["step"], "first_loss": losses[0].get("loss"),
                       "last_loss": losses[-1].get("loss"), "train_seconds": meta.get("train_seconds")}))

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from datagen.paths import input_file
-from pipeline.common.models import default_checkpoint
+from pipeline.common.models import checkpoint_or_default, default_checkpoint
 from pipeline.selfocc.estimate import (
     DEFAULT_HFOV_DEG,
     CliError,
@@ -100,7 +100,7 @@ def _training_request(args: argparse.Namespace, clips: Sequence[data.ClipFile]) 
 def run_train(args: argparse.Namespace) -> int:
     """``train``: fit the 3D stage on the CMU training clips (and optionally the part detector); save."""
     say = _progress(not args.no_progress)
-    out = Path(args.out) if args.out is not None else default_checkpoint("selfocc")
+    out = checkpoint_or_default("selfocc", args.out, must_exist=False)
     try:
         if args.frames_per_clip < 1 or args.components < 1:
             raise CliError("--frames-per-clip and --components must be >= 1")
@@ -187,7 +187,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from pipeline.selfocc.evaluation.report import write_report
 
     say = _progress(not args.no_progress)
-    ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")
+    ckpt = checkpoint_or_default("selfocc", args.checkpoint, must_exist=False)
     try:
         if args.data is not None and not (Path(args.data) / "manifest.json").is_file():
             raise CliError(f"--data {args.data}: not a PoseSynth dataset (no manifest.json)")
@@ -307,7 +307,7 @@ def run_estimate(args: argparse.Namespace) -> int:
     from datagen.dataset_io import DatasetError, read_image
     from datagen.estimate_file import EstimateFileError, write_estimate
 
-    ckpt = Path(args.checkpoint) if args.checkpoint is not None else default_checkpoint("selfocc")
+    ckpt = checkpoint_or_default("selfocc", args.checkpoint, must_exist=False)
     try:
         if not Path(args.image).is_file():
             raise CliError(f"--image {args.image}: file not found")

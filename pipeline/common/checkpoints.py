@@ -17,17 +17,28 @@ from typing import Any
 import torch
 
 
+def checkpoint_json_path(path: str | Path, error: type[Exception] = ValueError) -> Path:
+    """``NAME.json``, the metadata next to the checkpoint ``NAME.pt`` (the one rule of both estimators).
+
+    Any checkpoint file name but a ``.json`` is accepted (the ``.json`` is the other half of the pair).
+    """
+    path = Path(path)
+    if path.suffix == ".json":
+        raise error(f"{path}: give the checkpoint's .pt file; the .json sits next to it")
+    return path.with_suffix(".json")
+
+
 def read_checkpoint_pair(path: str | Path, fmt: str, version: int, required: Sequence[str],
                          error: type[Exception], what: str, map_location: str | torch.device = "cpu",
                          json_path: Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(meta, state)`` of ``path`` (.pt) and its JSON (``json_path``, default ``path`` with ``.json``).
+    """``(meta, state)`` of ``path`` (.pt) and its JSON (``json_path``, default :func:`checkpoint_json_path`).
 
     ``fmt`` / ``version``: the ``format`` both files must carry and the ``version`` the ``.pt`` must
     have; ``required``: keys the ``.pt`` dict must hold; ``what``: how messages name the model
     ("fisheye", "part-detector").
     """
     path = Path(path)
-    jpath = json_path if json_path is not None else path.with_suffix(".json")
+    jpath = json_path if json_path is not None else checkpoint_json_path(path, error)
     if not path.is_file():
         raise error(f"{path}: {what} checkpoint file not found")
     if not jpath.is_file():
@@ -54,7 +65,7 @@ def read_checkpoint_pair(path: str | Path, fmt: str, version: int, required: Seq
     return meta, state
 
 
-__all__ = ["read_checkpoint_pair", "reject_unknown_fields"]
+__all__ = ["checkpoint_json_path", "read_checkpoint_pair", "reject_unknown_fields"]
 
 
 def reject_unknown_fields(cls: type, data: Any) -> None:

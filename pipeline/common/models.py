@@ -40,4 +40,17 @@ def default_checkpoint(estimator: str) -> Path:
     return models_dir() / rel
 
 
-__all__ = ["DEFAULT_CHECKPOINTS", "MODELS_DIR", "default_checkpoint", "models_dir"]
+def checkpoint_or_default(estimator: str, given: str | Path | None, must_exist: bool = True) -> Path:
+    """``given`` (``--checkpoint``), else the shipped checkpoint of ``estimator``.
+
+    With ``must_exist``, a missing shipped checkpoint raises FileNotFoundError naming it.
+    """
+    if given is not None:
+        return Path(given)
+    default = default_checkpoint(estimator)
+    if must_exist and not default.exists():
+        raise FileNotFoundError(f"no --checkpoint given and the shipped model {default} does not exist")
+    return default
+
+
+__all__ = ["DEFAULT_CHECKPOINTS", "MODELS_DIR", "checkpoint_or_default", "default_checkpoint", "models_dir"]

@@ -12,7 +12,7 @@ from torch import nn
 
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
-from pipeline.common.checkpoints import read_checkpoint_pair, reject_unknown_fields
+from pipeline.common.checkpoints import checkpoint_json_path, read_checkpoint_pair, reject_unknown_fields
 from pipeline.fisheye.losses import LossWeights
 from pipeline.fisheye.model import (
     CALIB_NAMES,
@@ -98,12 +98,6 @@ class TrainConfig:
 # --------------------------------------------------------------------------- checkpoints
 
 
-def _json_path(path: Path) -> Path:
-    if path.suffix == ".json":
-        raise CheckpointError(f"{path}: give the checkpoint's .pt file; the .json sits next to it")
-    return path.with_suffix(".json")
-
-
 def save_checkpoint(path: str | Path, model: nn.Module, config: TrainConfig,
                     optimizer: torch.optim.Optimizer | None = None, step: int = 0,
                     metrics: dict[str, Any] | None = None) -> Path:
@@ -144,7 +138,7 @@ def save_checkpoint(path: str | Path, model: nn.Module, config: TrainConfig,
         "metrics": metrics or {},
         "torch_version": torch.__version__,
     }
-    atomic_write_json(_json_path(path), meta)
+    atomic_write_json(checkpoint_json_path(path, CheckpointError), meta)
     return path
 
 
@@ -166,7 +160,7 @@ class CheckpointData:
 def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> CheckpointData:
     """Read and validate ``path`` (.pt) and its JSON; raises :class:`CheckpointError` naming the file."""
     path = Path(path)
-    jpath = _json_path(path)
+    jpath = checkpoint_json_path(path, CheckpointError)
     meta, state = read_checkpoint_pair(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
                                        ("format", "version", "kind", "config", "step", "model"), CheckpointError,
                                        "fisheye", map_location, jpath)

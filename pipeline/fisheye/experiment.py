@@ -45,6 +45,7 @@ from datagen.atomic import atomic_write_json
 from datagen.cameras import FisheyeSampler
 from datagen.mocap import load_target
 from datagen.paths import data_path
+from pipeline.common.mirror import mirror_permutation
 from pipeline.fisheye.checkpoint import TrainConfig, load_lifting_weights, load_model, read_checkpoint, save_checkpoint
 from pipeline.fisheye.estimate import sample_to_input
 from pipeline.fisheye.evaluate import evaluate
@@ -180,16 +181,6 @@ def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progres
                             seed=recipe.seed)
     names = list(load_target(cfg.model.joint_set).joint_names)
     train(cfg, _augmented(batches, names), out=out, resume=resume, progress=progress)
-    return out
-
-
-def mirror_permutation(joint_names: Sequence[str]) -> list[int]:
-    """Index of each joint's mirror image (Left* <-> Right*, others themselves)."""
-    idx = {n: i for i, n in enumerate(joint_names)}
-    out = []
-    for n in joint_names:
-        m = "Right" + n[4:] if n.startswith("Left") else "Left" + n[5:] if n.startswith("Right") else n
-        out.append(idx.get(m, idx[n]))
     return out
 
 

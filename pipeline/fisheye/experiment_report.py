@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from datagen.atomic import atomic_write, atomic_write_json
+from pipeline.common.checkpoints import checkpoint_json_path
 from pipeline.fisheye.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, read_checkpoint
 from pipeline.fisheye.experiment_settings import PAPER_MPJPE_MM, PRETRAININGS
 from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS
@@ -32,7 +33,7 @@ def export_checkpoint(src: Path, dst: Path, metrics: dict[str, Any]) -> Path:
     atomic_write(dst, lambda tmp: torch.save(blob, tmp))
     meta = dict(data.meta)
     meta.update({"weights": dst.name, "metrics": metrics, "storage": "float16 weights (loaded into float32)"})
-    atomic_write_json(dst.with_suffix(".json"), meta)
+    atomic_write_json(checkpoint_json_path(dst), meta)
     return dst
 
 

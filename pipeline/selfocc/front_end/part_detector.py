@@ -45,7 +45,6 @@ failure to read a checkpoint raises :class:`PartDetectorCheckpointError` naming 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,7 +55,7 @@ from torch import nn
 
 from datagen.atomic import atomic_write, atomic_write_json
 from datagen.mocap import load_target
-from pipeline.common.checkpoints import read_checkpoint_pair, reject_unknown_fields
+from pipeline.common.checkpoints import checkpoint_json_path, read_checkpoint_pair, reject_unknown_fields
 from pipeline.common.nets import ResNet, deconv_head
 
 #: ``format`` field of part-detector checkpoints.
@@ -76,20 +75,6 @@ _STD = (0.229, 0.224, 0.225)
 
 class PartDetectorCheckpointError(ValueError):
     """A part-detector checkpoint cannot be used; the message names the file and the problem."""
-
-
-def flip_permutation(joint_names: Sequence[str]) -> list[int]:
-    """Index of each joint's mirror joint (``l_*`` <-> ``r_*``; others map to themselves)."""
-    idx = {n: i for i, n in enumerate(joint_names)}
-    out = []
-    for n in joint_names:
-        if n.startswith("l_"):
-            out.append(idx.get("r_" + n[2:], idx[n]))
-        elif n.startswith("r_"):
-            out.append(idx.get("l_" + n[2:], idx[n]))
-        else:
-            out.append(idx[n])
-    return out
 
 
 # --------------------------------------------------------------------------- configuration
@@ -216,12 +201,6 @@ class PartDetector(nn.Module):
 # --------------------------------------------------------------------------- checkpoints
 
 
-def _json_path(path: Path) -> Path:
-    if path.suffix != ".pt":
-        raise PartDetectorCheckpointError(f"{path}: give the checkpoint NAME.pt (NAME.json sits next to it)")
-    return path.with_suffix(".json")
-
-
 def _optim_path(path: Path) -> Path:
     return path.with_suffix(".optim.pt")
 
@@ -230,7 +209,7 @@ def save_part_detector(path: str | Path, model: PartDetector, step: int = 0,
                        meta: dict[str, Any] | None = None) -> Path:
     """Write ``path`` (weights, ``torch.save`` of plain tensors) and ``path.json`` atomically; return ``path``."""
     path = Path(path)
-    jpath = _json_path(path)
+    jpath = checkpoint_json_path(path, PartDetectorCheckpointError)
     cfg = model.config.to_dict()
     state = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": cfg, "step": int(step),
              "model": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}}
@@ -249,7 +228,7 @@ def save_part_detector(path: str | Path, model: PartDetector, step: int = 0,
 def read_part_detector(path: str | Path) -> tuple[PartDetector, dict[str, Any]]:
     """(model, JSON metadata) of a checkpoint; :class:`PartDetectorCheckpointError` naming the file on failure."""
     path = Path(path)
-    jpath = _json_path(path)
+    jpath = checkpoint_json_path(path, PartDetectorCheckpointError)
     meta, state = read_checkpoint_pair(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
                                        ("version", "config", "step", "model"), PartDetectorCheckpointError,
                                        "part-detector", "cpu", jpath)
@@ -292,5 +271,5 @@ def load_part_detector(path: str | Path) -> PartDetector:
 
 __all__ = [
     "CHECKPOINT_FORMAT", "HEATMAP_SIGMA", "HEATMAP_WINDOW", "PartDetector", "PartDetectorCheckpointError",
-    "PartDetectorConfig", "flip_permutation", "load_part_detector", "read_part_detector", "save_part_detector"
+    "PartDetectorConfig", "load_part_detector", "read_part_detector", "save_part_detector"
 ]

@@ -17,7 +17,9 @@ from tqdm import tqdm
 
 from datagen.atomic import atomic_write
 from datagen.mocap import load_target
+from pipeline.common.checkpoints import checkpoint_json_path
 from pipeline.common.heatmaps import heatmap_loss, heatmap_targets
+from pipeline.common.mirror import mirror_permutation
 from pipeline.selfocc.front_end.crops import apply_affine, box_from_joints, crop_to_cells, crop_transform, warp_crop
 from pipeline.selfocc.front_end.part_detector import (
     CHECKPOINT_FORMAT,
@@ -25,9 +27,7 @@ from pipeline.selfocc.front_end.part_detector import (
     PartDetector,
     PartDetectorCheckpointError,
     PartDetectorConfig,
-    _json_path,
     _optim_path,
-    flip_permutation,
     read_part_detector,
     save_part_detector,
 )
@@ -196,7 +196,7 @@ def train_part_detector(dataset_dirs: Sequence[str | Path], out: Path, steps: in
             ``steps``; resume later to finish), e.g. to split a run into time slices.
     """
     out = Path(out)
-    _json_path(out)
+    checkpoint_json_path(out, PartDetectorCheckpointError)
     if steps < 0 or batch_size < 1 or not lr > 0:
         raise ValueError(f"train_part_detector: need steps >= 0, batch_size >= 1, lr > 0 "
                          f"(got {steps}, {batch_size}, {lr})")
@@ -207,7 +207,7 @@ def train_part_detector(dataset_dirs: Sequence[str | Path], out: Path, steps: in
     if len(names) != config.num_joints:
         raise ValueError(f"train_part_detector: joint set {config.joint_set!r} has {len(names)} joints, "
                          f"config.num_joints is {config.num_joints}")
-    perm = flip_permutation(names)
+    perm = mirror_permutation(names)
     torch.manual_seed(seed)
     model = PartDetector(config)
     optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)

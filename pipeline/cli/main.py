@@ -9,12 +9,21 @@ shipped models (:mod:`pipeline.common.models`).
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
-ESTIMATORS = {"fisheye": "pipeline.cli.fisheye", "selfocc": "pipeline.cli.selfocc"}
+ESTIMATORS = ("fisheye", "selfocc")
 COMMANDS = ("train", "evaluate", "estimate")
+
+
+def _estimator_cli(estimator: str) -> ModuleType:
+    """The command-line module of ``estimator``, imported only when asked (each pulls in torch and its models)."""
+    if estimator == "fisheye":
+        from pipeline.cli import fisheye as cli
+    else:
+        from pipeline.cli import selfocc as cli
+    return cli
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -26,13 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(__doc__.strip())
         return 0
     known, rest = pre.parse_known_args(argv)
-    try:
-        cli = importlib.import_module(ESTIMATORS[known.estimator])
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith(ESTIMATORS[known.estimator].rsplit(".", 1)[0]):
-            print(f"error: estimator {known.estimator!r} is not available yet in this version", file=sys.stderr)
-            return 2
-        raise
+    cli = _estimator_cli(known.estimator)
     parser = argparse.ArgumentParser(prog=f"python -m pipeline {known.command} --estimator {known.estimator}")
     getattr(cli, f"add_{known.command}_arguments")(parser)
     args = parser.parse_args(rest)

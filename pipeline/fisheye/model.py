@@ -259,13 +259,6 @@ class CalibrationParameterisation(nn.Module):
         return (calib - self.range_centre) / self.range_half.clamp_min(1e-12)
 
 
-def calib_to_intrinsics(calib: torch.Tensor) -> torch.Tensor:
-    """(B, 5) [f, cx, cy, k1, k2] -> (B, 8) [fx, fy, cx, cy, k1, k2, k3, k4] (PoseDataset order)."""
-    f, cx, cy, k1, k2 = calib.unbind(-1)
-    zero = torch.zeros_like(f)
-    return torch.stack([f, f, cx, cy, k1, k2, zero, zero], dim=-1)
-
-
 # --------------------------------------------------------------------------- lifting + calibration
 
 
@@ -419,6 +412,6 @@ def model_kind(model: nn.Module) -> str:
 
 __all__ = [
     "CALIB_NAMES", "MODEL_KINDS", "CalibrationParameterisation", "FisheyeConfig", "FisheyePoseNet",
-    "LiftingCalibrationNet", "build_model", "calib_to_intrinsics", "lifting_inputs", "model_kind",
+    "LiftingCalibrationNet", "build_model", "lifting_inputs", "model_kind",
     "normalised_to_pixels", "pixels_to_normalised"
 ]

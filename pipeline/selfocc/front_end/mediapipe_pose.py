@@ -61,15 +61,6 @@ _LOCK = threading.Lock()
 _POSES: dict[float, Any] = {}
 
 
-def mediapipe_available() -> bool:
-    """True when ``mediapipe`` can be imported (without importing it twice)."""
-    try:
-        import mediapipe  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _pose(min_detection_confidence: float) -> Any:
     """The process-wide ``mediapipe.solutions.pose.Pose`` for this confidence (built lazily)."""
     key = float(min_detection_confidence)

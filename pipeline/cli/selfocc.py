@@ -364,7 +364,7 @@ def run_estimate(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pipeline.selfocc.cli {train,evaluate,estimate} ...`` (same as ``python -m pipeline``)."""
+    """``python -m pipeline.cli.selfocc {train,evaluate,estimate} ...`` (same as ``python -m pipeline``)."""
     parser = argparse.ArgumentParser(prog="python -m pipeline.cli.selfocc", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name, add in (("train", add_train_arguments), ("evaluate", add_evaluate_arguments),

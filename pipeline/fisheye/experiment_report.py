@@ -23,7 +23,7 @@ from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS
 def export_checkpoint(src: Path, dst: Path, metrics: dict[str, Any]) -> Path:
     """Copy a full-model checkpoint without optimizer/RNG state, floating weights stored as float16.
 
-    Loading (:func:`~pipeline.fisheye.train.load_model`) copies them into the float32 model.
+    Loading (:func:`~pipeline.fisheye.checkpoint.load_model`) copies them into the float32 model.
     """
     data = read_checkpoint(src)
     state = {k: (v.half() if v.is_floating_point() and v.numel() > 64 else v) for k, v in data.model_state.items()}

@@ -19,7 +19,7 @@ def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
     """PCK@alpha (torso = thorax-pelvis) per joint and per group of each front end on a rendered dataset.
 
     Boxes come from each sample's ground-truth joints inside the image
-    (:func:`~pipeline.selfocc.part_detector.box_from_joints`); joints with visibility > 0 count
+    (:func:`~pipeline.selfocc.front_end.crops.box_from_joints`); joints with visibility > 0 count
     (also ``occluded``: visibility 1, reported separately). Also reports the distribution of the
     per-image mean part score (its 5th percentile is the low-confidence ``threshold``), the mean
     score on a blank image and the time per detection.

@@ -33,7 +33,7 @@ def _pct(v: float) -> str:
 
 
 def synthetic_table(result: dict[str, Any]) -> str:
-    """Markdown rows of :func:`~pipeline.selfocc.front_end.detect.evaluate_front_ends` (groups, total, occluded)."""
+    """Markdown rows of :func:`~pipeline.selfocc.evaluation.front_ends.evaluate_front_ends`: groups, total, occluded."""
     groups = list(GROUPS)
     lines = ["| front end | " + " | ".join(g.capitalize() for g in groups)
              + " | Total | occluded joints | mean error (px) | ms / image |",

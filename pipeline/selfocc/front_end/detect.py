@@ -24,7 +24,7 @@ Coordinates (exact, no rounding other than the pictorial inference's integer cel
 map cell c -> crop pixel ``(c + 0.5) * 4 - 0.5`` (the convention of
 ``pipeline.common.heatmaps.heatmap_targets`` / ``pipeline.common.heatmaps.heatmap_to_pixels``) ->
 full-image pixel through the inverse of the crop affine
-(:func:`~pipeline.selfocc.front_end.part_detector.crop_transform`). The pictorial inference returns
+(:func:`~pipeline.selfocc.front_end.crops.crop_transform`). The pictorial inference returns
 integer cells; each part not flagged occluded is then moved a quarter cell towards its higher
 heatmap neighbour on each axis (the usual Simple-Baselines sub-cell refinement, 1 crop pixel).
 Pixels are in the OpenCV convention ((0, 0) = centre of the top-left pixel) of the full image.

@@ -93,8 +93,8 @@ def _fmt(v: float, digits: int = 1) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
 
 
-def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], notes: Sequence[str] = ()) -> str:
-    """The text of ``report.md``."""
+def _md_summary(results: Sequence[SettingResult], meta: dict[str, Any]) -> list[str]:
+    """Title, the summary table and the settings."""
     lines = ["# Estimator A (paper A, self-occlusion monocular 3D pose): evaluation", "",
              f"Model: `{meta.get('checkpoint', '?')}` ({meta.get('model_summary', '')}). "
              f"Command: `{meta.get('command', '')}`.", "",
@@ -114,8 +114,14 @@ def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], note
     for r in results:
         lines.append(f"* `{r.name}`: {r.description}" + (f"; {r.low_confidence} flagged low-confidence by the "
                                                           "front end" if r.low_confidence else ""))
+    return lines
+
+
+def _md_paper(results: Sequence[SettingResult]) -> list[str]:
+    """Section "Side by side with paper A"."""
+    lines: list[str] = []
     p = PAPER_A
-    lines += ["", "## Side by side with paper A", "",
+    lines += ["## Side by side with paper A", "",
               "| | test data | 2D input | error (mm) | s/img |", "|---|---|---|---|---|",
               f"| paper A, Table 2 | HumanEva-I walking S1 / S2 / S3 | their front end (HOG parts) | "
               f"{' / '.join(f'{v:.1f}' for v in p['table2_walking_mm'])} | ~{p['seconds_per_image']:.0f} (incl. 2D) |",
@@ -138,6 +144,12 @@ def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], note
               "errors, while its text gives ~200 mm raw and ~90 mm after rigid alignment; compare our aligned "
               "column with 75-100 mm. Paper A's ~60 s per image includes its 2D front end (HOG pictorial "
               "structures in MATLAB).", ""]
+    return lines
+
+
+def _md_per_body(results: Sequence[SettingResult]) -> list[str]:
+    """Section "Rendered samples per body" (when there are rendered results)."""
+    lines: list[str] = []
     groups = [row for r in results for row in r.per_group()]
     if groups:
         lines += ["## Rendered samples per body", "",
@@ -148,6 +160,12 @@ def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], note
         lines += [f"| {g['setting']} | {g['group']} | {g['n']} | {g['mpjpe_mm']:.1f} | {g['aligned_mm']:.1f} |"
                   for g in groups]
         lines.append("")
+    return lines
+
+
+def _md_per_view(results: Sequence[SettingResult]) -> list[str]:
+    """Section "Per true view class" (when there are per-view results)."""
+    lines: list[str] = []
     per_view = [row for r in results for row in r.per_view()]
     if per_view:
         lines += ["## Per true view class", "",
@@ -166,6 +184,12 @@ def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], note
                              f"(n={row['n']})")
             lines.append(f"| {v} | {v * 360.0 / results[0].n_views:.1f} | " + " | ".join(cells) + " |")
         lines.append("")
+    return lines
+
+
+def _md_per_joint(results: Sequence[SettingResult]) -> list[str]:
+    """Section "Per joint" (when a setting has results)."""
+    lines: list[str] = []
     if any(r.n for r in results):
         lines += ["## Per joint", "", "![per-joint aligned MPJPE](per_joint.png)", "",
                   "| joint | " + " | ".join(r.name for r in results if r.n) + " |",
@@ -175,6 +199,12 @@ def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], note
             lines.append(f"| {name} | " + " | ".join(f"{r.err_aligned[:, j].mean():.0f}" for r in results if r.n)
                          + " |")
         lines.append("")
+    return lines
+
+
+def _md_notes(results: Sequence[SettingResult], notes: Sequence[str]) -> list[str]:
+    """Section "Notes": the given notes and the images without a result."""
+    lines: list[str] = []
     fails = [(r.name, f) for r in results for f in r.failures]
     if notes or fails:
         lines += ["## Notes", ""]
@@ -184,6 +214,13 @@ def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], note
         if len(fails) > 20:
             lines.append(f"* ... and {len(fails) - 20} more images without a result")
         lines.append("")
+    return lines
+
+
+def report_markdown(results: Sequence[SettingResult], meta: dict[str, Any], notes: Sequence[str] = ()) -> str:
+    """The text of ``report.md``."""
+    lines = [*_md_summary(results, meta), "", *_md_paper(results), *_md_per_body(results), *_md_per_view(results),
+             *_md_per_joint(results), *_md_notes(results, notes)]
     lines += ["Files: `results.csv` (one row per setting), `per_view.csv` (per true view class), `per_joint.png`.", ""]
     return "\n".join(lines)
 

@@ -252,23 +252,9 @@ def _pinhole_of(sample: dict[str, Any]) -> dict[str, Any]:
     return {"model": "pinhole", "fx": fx, "fy": fy, "cx": cx, "cy": cy, "width": W, "height": H}
 
 
-def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[str] = (),
-                     front_end_dir: str | Path | None = None, max_samples: int | None = None,
-                     progress: Progress | None = None) -> tuple[list[SettingResult], list[str]]:
-    """The rendered dataset at ``root`` with ground-truth 2D and through each front end; also notes.
-
-    Only pinhole samples are used (the 3D stage needs a pinhole camera). The ground truth is the
-    label's 3D joints in the camera frame mapped to HumanEva-15 by :class:`pipeline.common.dataset.PoseDataset`.
-    ``front_end_dir``: folder with the part detector and pictorial model
-    (:func:`pipeline.selfocc.front_end.detect.load_front_end`). Returns the results and notes (front
-    ends skipped and why).
-    """
-    from pipeline.common.dataset import PoseDataset
-
-    ds = PoseDataset(root, joint_set=data.JOINT_SET, load_images=bool(front_ends))
-    if list(ds.joint_names) != list(model.joint_names_):
-        raise ValueError(f"{root}: joint set {ds.joint_names} differs from the model's {model.joint_names_}")
-    notes: list[str] = []
+def _front_end_runners(front_ends: Sequence[str], front_end_dir: str | Path | None, notes: list[str],
+                      ) -> dict[str, Callable[[np.ndarray, tuple[float, float, float, float]], Any]]:
+    """``front end -> detect(rgb, box)`` for the front ends that load here; a note for each one skipped."""
     runners: dict[str, Callable[[np.ndarray, tuple[float, float, float, float]], Any]] = {}
     if front_ends:
         try:
@@ -299,6 +285,77 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
                 det, pic = loaded
                 runners[fe] = lambda rgb, box, fe=fe, det=det, pic=pic: frontend.detect_2d(
                     rgb, fe, box=box, detector=det, pictorial=pic)
+    return runners
+
+
+def _evaluate_setting(setting: str, runners: dict[str, Callable[..., Any]], model: SelfOcc3D, s: dict[str, Any],
+                      rgb: np.ndarray | None, box: tuple[float, float, float, float], gt2d: np.ndarray,
+                      gt: np.ndarray, cam: dict[str, Any], fails: dict[str, list[str]], low: dict[str, int],
+                      ) -> tuple[np.ndarray, np.ndarray, int, float, float] | None:
+    """Sample ``s`` in one setting: ``(errors, aligned errors, estimated view, s 3D, s total)``; None (and
+    a line in ``fails``) when the front end or the 3D stage gives no result."""
+    t0 = time.perf_counter()
+    if setting == "gt2d":
+        px = gt2d
+    else:
+        try:
+            det = runners[setting](rgb, box)
+        except (ValueError, RuntimeError) as exc:
+            fails[setting].append(f"{s['id']}: front end failed: {exc}")
+            return None
+        if det is None:
+            fails[setting].append(f"{s['id']}: front end found no person")
+            return None
+        px = np.asarray(det.joints_2d, dtype=np.float64)
+        low[setting] += int(bool(det.low_confidence))
+        if not np.all(np.isfinite(px)):
+            fails[setting].append(f"{s['id']}: {int((~np.isfinite(px).all(axis=1)).sum())} joints not "
+                                  f"placed ({det.reason})")
+            return None
+    t1 = time.perf_counter()
+    try:
+        est = model.estimate(px, cam)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        fails[setting].append(f"{s['id']}: 3D stage: {exc}")
+        return None
+    t2 = time.perf_counter()
+    e, ea = _errors(est.joints_3d_cam, gt)
+    return e, ea, est.view, t2 - t1, t2 - t0
+
+
+def _body_length_notes(body_lengths: dict[str, list[np.ndarray]], names: list[str], model: SelfOcc3D,
+                       ) -> list[str]:
+    """Per rendered body: its three bone lengths that differ most from the 3D model's CMU mean."""
+    notes: list[str] = []
+    for body, ls in sorted(body_lengths.items()):
+        mean = np.mean(ls, axis=0)
+        rel = mean / model.model_lengths_
+        worst = np.argsort(-np.abs(np.log(rel)))[:3]
+        diffs = ", ".join(f"{names[model.bones_[k, 0]]}-{names[model.bones_[k, 1]]} {mean[k]:.3f} m vs "
+                          f"{model.model_lengths_[k]:.3f} m" for k in worst)
+        notes.append(f"body '{body}' ({len(ls)} samples): largest bone-length differences from the 3D model's "
+                     f"CMU mean: {diffs}")
+    return notes
+
+
+def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[str] = (),
+                     front_end_dir: str | Path | None = None, max_samples: int | None = None,
+                     progress: Progress | None = None) -> tuple[list[SettingResult], list[str]]:
+    """The rendered dataset at ``root`` with ground-truth 2D and through each front end; also notes.
+
+    Only pinhole samples are used (the 3D stage needs a pinhole camera). The ground truth is the
+    label's 3D joints in the camera frame mapped to HumanEva-15 by :class:`pipeline.common.dataset.PoseDataset`.
+    ``front_end_dir``: folder with the part detector and pictorial model
+    (:func:`pipeline.selfocc.front_end.detect.load_front_end`). Returns the results and notes (front
+    ends skipped and why).
+    """
+    from pipeline.common.dataset import PoseDataset
+
+    ds = PoseDataset(root, joint_set=data.JOINT_SET, load_images=bool(front_ends))
+    if list(ds.joint_names) != list(model.joint_names_):
+        raise ValueError(f"{root}: joint set {ds.joint_names} differs from the model's {model.joint_names_}")
+    notes: list[str] = []
+    runners = _front_end_runners(front_ends, front_end_dir, notes)
     settings = ["gt2d", *runners]
     rows: dict[str, list[tuple]] = {s: [] for s in settings}
     fails: dict[str, list[str]] = {s: [] for s in settings}
@@ -331,44 +388,13 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
 
             box = box_from_joints(gt2d)  # the padding the part detector was trained with
         for setting in settings:
-            t0 = time.perf_counter()
-            if setting == "gt2d":
-                px = gt2d
-            else:
-                try:
-                    det = runners[setting](rgb, box)
-                except (ValueError, RuntimeError) as exc:
-                    fails[setting].append(f"{s['id']}: front end failed: {exc}")
-                    continue
-                if det is None:
-                    fails[setting].append(f"{s['id']}: front end found no person")
-                    continue
-                px = np.asarray(det.joints_2d, dtype=np.float64)
-                low[setting] += int(bool(det.low_confidence))
-                if not np.all(np.isfinite(px)):
-                    fails[setting].append(f"{s['id']}: {int((~np.isfinite(px).all(axis=1)).sum())} joints not "
-                                          f"placed ({det.reason})")
-                    continue
-            t1 = time.perf_counter()
-            try:
-                est = model.estimate(px, cam)
-            except (ValueError, np.linalg.LinAlgError) as exc:
-                fails[setting].append(f"{s['id']}: 3D stage: {exc}")
-                continue
-            t2 = time.perf_counter()
-            e, ea = _errors(est.joints_3d_cam, gt)
-            rows[setting].append((e, ea, vtrue, est.view, t2 - t1, t2 - t0, body))
+            res = _evaluate_setting(setting, runners, model, s, rgb, box, gt2d, gt, cam, fails, low)
+            if res is not None:
+                e, ea, view, t3d, t_total = res
+                rows[setting].append((e, ea, vtrue, view, t3d, t_total, body))
         if progress is not None and (used % 10 == 0):
             progress(f"  {root}: {used} samples")
-    names = list(ds.joint_names)
-    for body, ls in sorted(body_lengths.items()):
-        mean = np.mean(ls, axis=0)
-        rel = mean / model.model_lengths_
-        worst = np.argsort(-np.abs(np.log(rel)))[:3]
-        diffs = ", ".join(f"{names[model.bones_[k, 0]]}-{names[model.bones_[k, 1]]} {mean[k]:.3f} m vs "
-                          f"{model.model_lengths_[k]:.3f} m" for k in worst)
-        notes.append(f"body '{body}' ({len(ls)} samples): largest bone-length differences from the 3D model's "
-                     f"CMU mean: {diffs}")
+    notes += _body_length_notes(body_lengths, list(ds.joint_names), model)
     name = Path(root).name
     out = []
     for setting in settings:

@@ -11,10 +11,14 @@ Modules:
 
 * :mod:`pipeline.fisheye.model` — :class:`FisheyeConfig`, :class:`FisheyePoseNet` (image ->
   heatmaps, 2D, 3D, intrinsics) and :class:`LiftingCalibrationNet` (2D joints -> 3D, intrinsics).
-* :mod:`pipeline.fisheye.losses` — heatmap targets and MSE, L_3D, L_ac, the weighted total.
+* :mod:`pipeline.fisheye.losses` — L_3D, L_ac, the weighted total (heatmap targets and MSE:
+  :mod:`pipeline.common.heatmaps`; the ResNet and deconvolution head: :mod:`pipeline.common.nets`).
 * :mod:`pipeline.fisheye.mocap_pretrain` — (2D fisheye, 3D camera, intrinsics) pairs made from CMU
   mocap without rendering, for pre-training the lifting + calibration part.
-* :mod:`pipeline.fisheye.train` — training step and loop, checkpoints, MPJPE evaluation.
+* :mod:`pipeline.fisheye.train` — training step and loop; :mod:`pipeline.fisheye.checkpoint` —
+  checkpoints; :mod:`pipeline.fisheye.evaluate` — MPJPE evaluation.
+* :mod:`pipeline.fisheye.experiment` (+ ``experiment_settings``, ``experiment_report``) — the
+  shipped model's recipe and report.
 * :mod:`pipeline.fisheye.estimate` — one image -> estimate-file dict (DESIGN.md "Estimate file").
 * :mod:`pipeline.cli.fisheye` — ``train`` / ``evaluate`` / ``estimate`` argument parsers and runners
   (``python -m pipeline.fisheye ...``; reusable by ``python -m pipeline``).

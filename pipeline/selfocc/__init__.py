@@ -9,13 +9,18 @@ selfocc`` (:mod:`pipeline.cli.selfocc`); the choices are written down in
 Modules of the 2D front end:
 
 * :mod:`pipeline.selfocc.front_end.part_detector` — torch part heatmaps on person crops, trained on
-  PoseSynth external renders; crops and boxes.
-* :mod:`pipeline.selfocc.front_end.pictorial` — generalised distance transforms, max-sum over the
-  HumanEva-15 tree, paper A's self-occlusion step.
+  PoseSynth external renders (:mod:`~pipeline.selfocc.front_end.part_detector_training`); crops and
+  boxes in :mod:`~pipeline.selfocc.front_end.crops`.
+* :mod:`pipeline.selfocc.front_end.pictorial` — max-sum over the HumanEva-15 tree
+  (:mod:`~pipeline.selfocc.front_end.pictorial_model`), paper A's self-occlusion step; generalised
+  distance transforms in :mod:`~pipeline.selfocc.front_end.distance_transform`.
 * :mod:`pipeline.selfocc.front_end.detect` — ``detect_2d`` (front ends ``parts``, ``parts+selfocc``,
   ``mediapipe``); :mod:`pipeline.selfocc.front_end.mediapipe_pose`; :mod:`pipeline.selfocc.front_end.types`.
-* :mod:`pipeline.selfocc.evaluation.photos`, :mod:`pipeline.selfocc.evaluation.pck_tables` — COCO / MPII photos,
-  PCK tables.
+
+Evaluation (:mod:`pipeline.selfocc.evaluation`): ``evaluate`` + ``report`` (held-out mocap and rendered
+test sets), ``front_ends`` and ``pck_report`` (PCK of the 2D front ends), ``photos`` (COCO / MPII),
+``pck_tables``. One image: :mod:`pipeline.selfocc.estimate`. Shared with estimator B only through
+:mod:`pipeline.common` (networks, heatmaps, metrics, checkpoints, the dataset reader).
 
 Modules of the 3D stage:
 
@@ -27,7 +32,7 @@ Modules of the 3D stage:
   synthesises the other views (section 3.2.2, Algorithm 1).
 * :mod:`pipeline.selfocc.stage3d.lift` — 3D lifting with known intrinsics, bone-angle limits,
   factorisation over the initial and synthetic views, sign borrowing (section 3.3).
-* :mod:`pipeline.selfocc.stage3d` — the whole 3D stage: :class:`SelfOcc3D` (fit on a
+* :mod:`pipeline.selfocc.stage3d.estimator` — the whole 3D stage: :class:`SelfOcc3D` (fit on a
   :class:`~pipeline.selfocc.stage3d.data.ViewSet`, ``estimate`` one 2D pose), evaluation and timing
   (``python -m pipeline.selfocc.stage3d``).
 

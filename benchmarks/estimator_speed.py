@@ -22,7 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from datagen import mocap
 from datagen.core.paths import data_path
-from pipeline.selfocc.pictorial import PictorialModel, humaneva15_tree, infer
+from pipeline.selfocc.front_end.pictorial import infer
+from pipeline.selfocc.front_end.pictorial_model import PictorialModel, humaneva15_tree
 
 
 def timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
@@ -54,9 +55,9 @@ def main() -> int:
             print(f"pictorial: 15 maps of {size}x{size}, method={method}: {wall * 1e3:.2f} ms wall, "
                   f"{cpu * 1e3:.2f} ms CPU per inference")
 
-    from pipeline.models import default_checkpoint
-    from pipeline.selfocc import data
-    from pipeline.selfocc.model_io import load_stage3d
+    from pipeline.common.models import default_checkpoint
+    from pipeline.selfocc.stage3d import data
+    from pipeline.selfocc.stage3d.model_io import load_stage3d
 
     stage = load_stage3d(default_checkpoint("selfocc"))
     _, held = data.split_clips(data.discover_clips())

@@ -42,7 +42,7 @@ from datagen.dataset.writer import (
     write_sample,
 )
 from datagen.mocap import canonical_joints
-from pipeline.data import PoseDataset, split_by_clip
+from pipeline.common.dataset import PoseDataset, split_by_clip
 from tests.fixtures_dataset import CLIPS, make_synthetic_dataset, tiny_sample
 
 N = 6

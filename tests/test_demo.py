@@ -36,8 +36,8 @@ def _untrained_fisheye_checkpoint(path: Path) -> Path:
     """A real estimator-B checkpoint (ResNet-18, small lifting MLP) with untrained weights: it runs, it does not
     estimate well; enough to drive the demo end to end."""
     torch = pytest.importorskip("torch")
+    from pipeline.fisheye.checkpoint import TrainConfig, save_checkpoint
     from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet
-    from pipeline.fisheye.train import TrainConfig, save_checkpoint
 
     torch.manual_seed(0)
     config = FisheyeConfig(backbone=18, hidden=64)
@@ -53,7 +53,7 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
     from datagen.dataset.contact_sheet import caption_height
     from datagen.dataset.estimate_file import read_estimate
     from datagen.mocap import load_target
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     out = tmp_path / "demo"
     fisheye = _untrained_fisheye_checkpoint(tmp_path / "fe.pt")

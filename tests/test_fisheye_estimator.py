@@ -17,40 +17,23 @@ from datagen import mocap
 from datagen.core.cameras import KannalaBrandt, equidistant_focal, from_dict
 from datagen.core.paths import data_dir
 from datagen.dataset.estimate_file import validate_estimate
-from pipeline.fisheye.cli import main as cli_main
+from pipeline.cli.fisheye import main as cli_main
+from pipeline.common.heatmaps import heatmap_targets, heatmap_to_pixels, soft_argmax
+from pipeline.common.nets import ResNet
+from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifting_weights, load_model, save_checkpoint
 from pipeline.fisheye.estimate import estimate_image, letterbox
-from pipeline.fisheye.losses import (
-    LossWeights,
-    heatmap_targets,
-    pose3d_loss,
-    project_with_calib,
-    reprojection_loss,
-    total_loss,
-)
+from pipeline.fisheye.evaluate import evaluate
+from pipeline.fisheye.losses import LossWeights, pose3d_loss, project_with_calib, reprojection_loss, total_loss
 from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
 from pipeline.fisheye.model import (
     FisheyeConfig,
     FisheyePoseNet,
     LiftingCalibrationNet,
-    ResNet,
-    heatmap_to_pixels,
     lifting_inputs,
     normalised_to_pixels,
     pixels_to_normalised,
-    soft_argmax,
 )
-from pipeline.fisheye.train import (
-    CheckpointError,
-    PooledBatches,
-    StepLoader,
-    TrainConfig,
-    evaluate,
-    has_3d_mask,
-    load_lifting_weights,
-    load_model,
-    save_checkpoint,
-    train,
-)
+from pipeline.fisheye.train import PooledBatches, StepLoader, has_3d_mask, train
 
 MOCAP = data_dir() / "mocap"
 needs_data = pytest.mark.skipif(not MOCAP.is_dir(), reason=f"shared mocap data not found at {MOCAP}")
@@ -532,7 +515,8 @@ def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> No
     """Mirrored samples: the mirrored 3D joints through the mirrored lens project onto the mirrored 2D joints,
     and the image is flipped (checked at the pixels of a joint)."""
     from datagen.core.cameras import KannalaBrandt
-    from pipeline.fisheye.experiment import _augmented, load_pool, mirror_permutation
+    from pipeline.common.mirror import mirror_permutation
+    from pipeline.fisheye.experiment import _augmented, load_pool
     from pipeline.fisheye.train import PooledBatches, subset_batch
     from tests.fixtures_dataset import make_synthetic_dataset
 
@@ -565,7 +549,7 @@ def test_experiment_mirror_augmentation_keeps_labels_exact(tmp_path: Path) -> No
 def test_sample_to_input_keeps_projection_exact(tmp_path: Path) -> None:
     """A dataset sample letterboxed to the model input: its 3D joints through the scaled lens land on its 2D joints."""
     from datagen.core.cameras import KannalaBrandt
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
     from pipeline.fisheye.estimate import sample_to_input
     from tests.fixtures_dataset import make_synthetic_dataset
 

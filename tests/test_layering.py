@@ -285,6 +285,31 @@ def test_nothing_imports_the_demo() -> None:
     assert not bad, "the demo is imported from below it:\n" + "\n".join(imp.where() for imp in bad)
 
 
+#: The two estimators share code only through ``pipeline.common``; the command lines
+#: (``pipeline.cli``) sit on top of both.
+ESTIMATOR_PACKAGES = ("pipeline.selfocc", "pipeline.fisheye")
+
+
+def _package_of(module: str) -> str | None:
+    name = module.split(":")[0]
+    return next((p for p in ESTIMATOR_PACKAGES if name == p or name.startswith(p + ".")), None)
+
+
+def test_estimators_do_not_import_each_other() -> None:
+    bad = [imp for imp in graph().imports
+           if _package_of(imp.module) and _package_of(imp.target)
+           and _package_of(imp.module) != _package_of(imp.target)]
+    assert not bad, ("pipeline.selfocc and pipeline.fisheye import each other (share code through "
+                     "pipeline.common):\n" + "\n".join(imp.where() for imp in bad))
+
+
+def test_pipeline_common_imports_no_estimator() -> None:
+    bad = [imp for imp in graph().imports
+           if imp.module.split(":")[0].startswith("pipeline.common")
+           and imp.target.split(".")[:2] in (["pipeline", "selfocc"], ["pipeline", "fisheye"], ["pipeline", "cli"])]
+    assert not bad, "pipeline.common imports an estimator or the CLI:\n" + "\n".join(imp.where() for imp in bad)
+
+
 def test_no_import_cycles() -> None:
     edges = graph().edges()
     reports = []
@@ -305,8 +330,9 @@ def test_graph_builder_finds_known_edges() -> None:
     assert len(g.modules) > 50 and sum(map(len, edges.values())) > 100
     assert "datagen.dataset.config" in edges["datagen.dataset.generate"]  # from datagen.dataset.config import ...
     assert "datagen.mocap.bvh" in edges["datagen.mocap"]  # from .bvh import ... in a package __init__
-    assert "datagen.core.files" in edges["pipeline.selfocc.part_detector"]  # absolute from-import
-    assert "pipeline.selfocc.pictorial" in edges["pipeline.selfocc.frontend"]  # lazy, inside a function
+    assert "datagen.core.files" in edges["pipeline.selfocc.front_end.part_detector"]  # absolute from-import
+    # lazy, inside a function:
+    assert "pipeline.selfocc.front_end.pictorial" in edges["pipeline.selfocc.front_end.detect"]
     assert "datagen.blender.compat" in edges["datagen.blender.retarget"]  # from . import compat / .compat
     assert "addon.operators" in edges["addon"]  # from . import operators, panels, ...
     # a Blender import is seen, with its line

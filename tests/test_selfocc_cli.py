@@ -30,13 +30,13 @@ import pytest
 
 from datagen.dataset.estimate_file import read_estimate
 from datagen.dataset.rigs import external_camera
-from pipeline.__main__ import main as pipeline_main
-from pipeline.selfocc import data
-from pipeline.selfocc.cli import DEFAULT_HFOV_DEG, default_camera
-from pipeline.selfocc.evaluate import view_azimuth_deg, view_class_of_azimuth
-from pipeline.selfocc.lift import mpjpe, procrustes_align
-from pipeline.selfocc.model_io import ModelFileError, load_stage3d, model_files, save_stage3d
-from pipeline.selfocc.stage3d import SelfOcc3D, SelfOcc3DConfig
+from pipeline.cli.main import main as pipeline_main
+from pipeline.common.metrics import mpjpe, procrustes_align
+from pipeline.selfocc.estimate import DEFAULT_HFOV_DEG, default_camera
+from pipeline.selfocc.evaluation.evaluate import view_azimuth_deg, view_class_of_azimuth
+from pipeline.selfocc.stage3d import data
+from pipeline.selfocc.stage3d.estimator import SelfOcc3D, SelfOcc3DConfig
+from pipeline.selfocc.stage3d.model_io import ModelFileError, load_stage3d, model_files, save_stage3d
 from tests.data_sample import SELFOCC_TRAIN_CLIPS, selfocc_clips
 
 TINY = ["--frames-per-clip", "10", "--components", "4", "--clips", *SELFOCC_TRAIN_CLIPS, "--seed", "0"]
@@ -401,7 +401,7 @@ def test_cli_evaluate_writes_the_report(cli_model, tmp_path) -> None:
     table = {r["setting"]: r for r in csv.DictReader(io.StringIO((rep / "results.csv").read_text()))}
     assert int(table["mocap_gt2d"]["n"]) == 8 and int(table["render_gt2d"]["n"]) == 2
     # the render row recomputed here from the dataset's labels
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
 
     model = load_stage3d(model_dir)
     pd = PoseDataset(ds, joint_set="humaneva15", load_images=False)
@@ -428,7 +428,7 @@ def test_cli_evaluate_writes_the_report(cli_model, tmp_path) -> None:
 
 
 def _label_and_image(tmp_path: Path) -> tuple[Path, dict, np.ndarray, np.ndarray]:
-    from pipeline.data import PoseDataset
+    from pipeline.common.dataset import PoseDataset
     from tests.fixtures_dataset import make_synthetic_dataset
 
     ds = make_synthetic_dataset(tmp_path / "ds", n=1, seed=2)  # sample 0: external pinhole
@@ -456,10 +456,10 @@ def test_estimate_on_a_rendered_image_with_label_joints(cli_model, tmp_path) -> 
 
 def test_estimate_on_a_rendered_image_with_the_part_detector(cli_model, tmp_path) -> None:
     """The shipped part detector when there is one, else one trained here for 1 step by ``train --detector-data``."""
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
 
     try:
-        from pipeline.selfocc import frontend, part_detector  # noqa: F401
+        from pipeline.selfocc.front_end import detect, part_detector  # noqa: F401
     except ImportError as exc:
         pytest.skip(f"the part-detector front end is not importable: {exc}")
     model_dir, _ = cli_model

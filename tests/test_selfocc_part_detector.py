@@ -1,4 +1,4 @@
-"""Estimator A's part detector and 2D front end (pipeline.selfocc.part_detector, pipeline.selfocc.frontend).
+"""Estimator A's part detector and 2D front end (pipeline.selfocc.front_end.part_detector and .detect).
 
 Runs on the Blender-free fake dataset of ``tests/fixtures_dataset.py`` (real on-disk format). The
 training tests use a reduced architecture (64 x 64 crops, 32 deconvolution channels) so that 30
@@ -18,34 +18,38 @@ import torch
 
 from datagen.dataset.layout import DatasetError
 from datagen.mocap import load_target
-from pipeline.data import PoseDataset
-from pipeline.fisheye.losses import heatmap_targets
-from pipeline.fisheye.model import ResNet, heatmap_to_pixels
-from pipeline.selfocc.frontend import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps
-from pipeline.selfocc.frontend_types import Detection2D
-from pipeline.selfocc.part_detector import (
-    NO_AUGMENT,
-    Augment,
-    PartDetector,
-    PartDetectorCheckpointError,
-    PartDetectorConfig,
+from pipeline.common.dataset import PoseDataset
+from pipeline.common.heatmaps import heatmap_targets, heatmap_to_pixels
+from pipeline.common.mirror import mirror_permutation
+from pipeline.common.nets import ResNet
+from pipeline.selfocc.front_end.crops import (
     apply_affine,
     box_from_coco,
     box_from_joints,
     cells_to_crop,
-    crop_loss,
     crop_to_cells,
     crop_transform,
-    flip_permutation,
     invert_affine,
-    load_part_detector,
-    make_crop,
-    read_part_detector,
-    save_part_detector,
-    train_part_detector,
     warp_crop,
 )
-from pipeline.selfocc.pictorial import infer
+from pipeline.selfocc.front_end.detect import MIN_BOX_HEIGHT_PX, detect_2d, load_front_end, score_maps
+from pipeline.selfocc.front_end.part_detector import (
+    PartDetector,
+    PartDetectorCheckpointError,
+    PartDetectorConfig,
+    load_part_detector,
+    read_part_detector,
+    save_part_detector,
+)
+from pipeline.selfocc.front_end.part_detector_training import (
+    NO_AUGMENT,
+    Augment,
+    crop_loss,
+    make_crop,
+    train_part_detector,
+)
+from pipeline.selfocc.front_end.pictorial import infer
+from pipeline.selfocc.front_end.types import Detection2D
 from tests.fixtures_dataset import make_synthetic_dataset
 
 SMALL = PartDetectorConfig(input_size=64, stages=2, deconv_layers=1, deconv_channels=32)  # 16 x 16 maps, 4 px cells
@@ -81,7 +85,7 @@ def _eval_set(dataset: Path, config: PartDetectorConfig) -> tuple[torch.Tensor, 
     """Un-augmented crops of every fake sample (independent of the training batches)."""
     ds = PoseDataset(dataset, joint_set="humaneva15")
     rng = np.random.default_rng(0)
-    perm = flip_permutation(NAMES)
+    perm = mirror_permutation(NAMES)
     crops, joints, vis = [], [], []
     for i in range(len(ds)):
         s = ds[i]
@@ -152,7 +156,7 @@ def test_boxes_and_flip_augmentation(dataset: Path) -> None:
     j = np.array([[10.0, 20.0], [30.0, 60.0], [np.nan, 0.0], [500.0, 500.0]])
     b = box_from_joints(j, np.array([True, True, True, False]))
     assert b == pytest.approx((8.0, 16.0, 32.0, 64.0))  # extent 20 x 40 padded 10 % per side
-    perm = flip_permutation(NAMES)
+    perm = mirror_permutation(NAMES)
     assert [NAMES[i] for i in perm][:9] == ["pelvis", "thorax", "head", "r_shoulder", "r_elbow", "r_wrist",
                                              "l_shoulder", "l_elbow", "l_wrist"]
     s = PoseDataset(dataset, joint_set="humaneva15")[0]

@@ -1,6 +1,6 @@
 """Where the trained models that ship with PoseSynth live, and how the CLIs find them.
 
-    from pipeline.models import default_checkpoint
+    from pipeline.common.models import default_checkpoint
     default_checkpoint("fisheye")   # models/fisheye/fisheye_r18.pt (+ .json next to it)
     default_checkpoint("selfocc")   # models/selfocc/ (a folder: 3D stage, part detector, pictorial model)
 
@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 #: The repository's ``models`` folder (committed, small trained models).
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 #: Default checkpoint of each estimator, relative to the models folder.
 DEFAULT_CHECKPOINTS = {
@@ -40,4 +40,17 @@ def default_checkpoint(estimator: str) -> Path:
     return models_dir() / rel
 
 
-__all__ = ["DEFAULT_CHECKPOINTS", "MODELS_DIR", "default_checkpoint", "models_dir"]
+def checkpoint_or_default(estimator: str, given: str | Path | None, must_exist: bool = True) -> Path:
+    """``given`` (``--checkpoint``), else the shipped checkpoint of ``estimator``.
+
+    With ``must_exist``, a missing shipped checkpoint raises FileNotFoundError naming it.
+    """
+    if given is not None:
+        return Path(given)
+    default = default_checkpoint(estimator)
+    if must_exist and not default.exists():
+        raise FileNotFoundError(f"no --checkpoint given and the shipped model {default} does not exist")
+    return default
+
+
+__all__ = ["DEFAULT_CHECKPOINTS", "MODELS_DIR", "checkpoint_or_default", "default_checkpoint", "models_dir"]

@@ -3,8 +3,8 @@
     python -m pipeline.selfocc.part_detector train --data out/selfocc_train --out models/selfocc/part_detector.pt
     python -m pipeline.selfocc.part_detector pck --model-dir models/selfocc --data out/selfocc_test
 
-A module of its own because ``pck`` evaluates the front ends (:mod:`pipeline.selfocc.frontend`),
-which are built on :mod:`pipeline.selfocc.part_detector`: the detector module does not import
+A module of its own because ``pck`` evaluates the front ends (:mod:`pipeline.selfocc.front_end.detect`),
+which are built on :mod:`pipeline.selfocc.front_end.part_detector`: the detector module does not import
 them back; its ``__main__`` block only hands over to :func:`main`.
 """
 
@@ -19,16 +19,16 @@ from pathlib import Path
 import torch
 
 from datagen.core.files import atomic_write_json
-
-from . import part_detector
-from .part_detector import train_part_detector
+from pipeline.common.checkpoints import checkpoint_json_path
+from pipeline.selfocc.front_end import part_detector
+from pipeline.selfocc.front_end.part_detector_training import train_part_detector
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     out = train_part_detector(args.data, Path(args.out), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                               seed=args.seed, progress=not args.no_progress, resume=not args.fresh,
                               save_every=args.save_every, stop_at=args.stop_at)
-    meta = json.loads(out.with_suffix(".json").read_text())
+    meta = json.loads(checkpoint_json_path(out).read_text())
     losses = meta.get("losses") or [{}]
     print(json.dumps({"checkpoint": str(out), "step": meta["step"], "first_loss": losses[0].get("loss"),
                       "last_loss": losses[-1].get("loss"), "train_seconds": meta.get("train_seconds")}))
@@ -36,7 +36,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_pck(args: argparse.Namespace) -> int:
-    from pipeline.selfocc.frontend import evaluate_front_ends
+    from pipeline.selfocc.evaluation.front_ends import evaluate_front_ends
 
     result = evaluate_front_ends(Path(args.model_dir), Path(args.data), alpha=args.alpha,
                                  front_ends=args.front_ends, progress=not args.no_progress)

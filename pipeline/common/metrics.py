@@ -1,6 +1,6 @@
-"""PCK (percentage of correct keypoints) for estimator A's 2D front ends.
+"""Pose metrics of both estimators: MPJPE, Procrustes alignment, PCK (HumanEva-15 joint groups).
 
-A labelled ground-truth joint is *correct* when the predicted joint lies within
+PCK (percentage of correct keypoints): A labelled ground-truth joint is *correct* when the predicted joint lies within
 ``alpha * norm`` pixels (Euclidean) of it, ``norm`` being a per-person length in pixels (torso
 length thorax-pelvis for PCK@0.2 torso; head segment upper_neck-head_top for MPII PCKh@0.5).
 
@@ -16,16 +16,31 @@ Shoulder, Elbow, Wrist, Hip, Knee, Ankle, Total = mean of the seven groups, as i
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from datagen.core.files import atomic_write_text
+# --------------------------------------------------------------------------- evaluation
+
+
+def procrustes_align(pred: np.ndarray, gt: np.ndarray, scale: bool = False) -> np.ndarray:
+    """``pred (J, 3)`` rigidly aligned to ``gt`` (rotation + translation, and scale when asked; Kabsch/Umeyama)."""
+    mp, mg = pred.mean(axis=0), gt.mean(axis=0)
+    P, G = pred - mp, gt - mg
+    U, S, Vt = np.linalg.svd(P.T @ G)
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.diag([1.0, 1.0, d])
+    R = U @ D @ Vt                      # P @ R ~ G
+    s = float(np.sum(S * np.diag(D)) / np.sum(P * P)) if scale else 1.0
+    return s * P @ R + mg
+
+
+def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
+    """Mean per-joint position error (units of the inputs, metres here)."""
+    return float(np.linalg.norm(np.asarray(pred) - np.asarray(gt), axis=-1).mean())
+
 
 #: HumanEva-15 joint names, in label order (same as ``datagen/skeletons/humaneva15.json``).
 HUMANEVA15 = (
@@ -153,53 +168,3 @@ def group_pck(pred: np.ndarray, gt: np.ndarray, visible: np.ndarray, norm: np.nd
         "n_persons_no_norm": per["n_persons_no_norm"],
         "per_joint": per,
     }
-
-
-def _pct(v: float) -> str:
-    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100.0 * v:.1f}"
-
-
-def _columns(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    cols: list[str] = []
-    for r in rows.values():
-        for g in r["groups"]:
-            if g not in cols:
-                cols.append(g)
-    return cols
-
-
-def pck_table_markdown(rows: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown table of :func:`group_pck` results, one row per entry of ``rows`` (name -> result).
-
-    Values are percentages with one decimal ("-" where no joint counted); the last columns are
-    Total (mean of the groups), the persons scored and the joints counted.
-    """
-    cols = _columns(rows)
-    head = "| | " + " | ".join(c.capitalize() for c in cols) + " | Total | persons | joints |"
-    sep = "|---|" + "---:|" * (len(cols) + 3)
-    lines = [head, sep]
-    for name, r in rows.items():
-        vals = [_pct(r["groups"].get(c, math.nan)) for c in cols]
-        persons = r["n_persons"] - r["n_persons_no_norm"]
-        joints = sum(r["counts"].values())
-        lines.append(f"| {name} | " + " | ".join(vals) + f" | {_pct(r['total'])} | {persons} | {joints} |")
-    return "\n".join(lines) + "\n"
-
-
-def write_pck_csv(path: str | Path, rows: Mapping[str, Mapping[str, Any]]) -> Path:
-    """Write :func:`group_pck` results as CSV (atomically): one row per entry, PCK as fractions.
-
-    Columns: ``name, alpha, <group>..., total, pooled, persons, joints``; an undefined PCK is empty.
-    """
-    cols = _columns(rows)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["name", "alpha", *cols, "total", "pooled", "persons", "joints"])
-
-    def f(v: float) -> str:
-        return "" if math.isnan(v) else f"{v:.6f}"
-
-    for name, r in rows.items():
-        w.writerow([name, r["alpha"], *[f(r["groups"].get(c, math.nan)) for c in cols], f(r["total"]),
-                    f(r["pooled"]), r["n_persons"] - r["n_persons_no_norm"], sum(r["counts"].values())])
-    return atomic_write_text(path, buf.getvalue())

@@ -6,7 +6,7 @@
     python -m pipeline.fisheye evaluate --checkpoint runs/full.pt --data out/ego_test
     python -m pipeline.fisheye estimate --checkpoint runs/full.pt --image ego.png --out ego.estimate.json
 
-``pipeline/__main__.py`` can reuse :func:`add_train_arguments` / :func:`run_train` (and the
+``pipeline/cli/main.py`` can reuse :func:`add_train_arguments` / :func:`run_train` (and the
 evaluate / estimate pairs) on its own subparsers. Every ``run_*`` returns a process exit code and
 prints errors as one line (no traceback) for bad input: a missing dataset, an unreadable or
 mismatched checkpoint, an image of the wrong size.
@@ -26,11 +26,14 @@ import torch
 from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.files import atomic_write_json
 from datagen.core.paths import input_file
-
-from .losses import AC_KINDS, LossWeights
-from .mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
-from .model import BACKBONES, FisheyeConfig, FisheyePoseNet
-from .train import CheckpointError, StepLoader, TrainConfig, evaluate, load_lifting_weights, load_model, train
+from pipeline.common.models import checkpoint_or_default
+from pipeline.common.nets import BACKBONES
+from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifting_weights, load_model
+from pipeline.fisheye.evaluate import evaluate
+from pipeline.fisheye.losses import AC_KINDS, LossWeights
+from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs
+from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet
+from pipeline.fisheye.train import StepLoader, train
 
 #: ``--data`` value that selects mocap pairs (lifting pre-training / evaluation without images).
 MOCAP = "mocap"
@@ -78,9 +81,8 @@ def _pose_dataset(root: str, test_clips: Sequence[str] | None, split: str, image
     """The dataset (xR-EgoPose 16 joints), letterboxed to ``image_size`` (the model input) when given."""
     from functools import partial
 
-    from pipeline.data import PoseDataset, split_by_clip
-
-    from .estimate import sample_to_input
+    from pipeline.common.dataset import PoseDataset, split_by_clip
+    from pipeline.fisheye.estimate import sample_to_input
 
     transform = partial(sample_to_input, image_size=tuple(image_size)) if image_size is not None else None
     ds = PoseDataset(root, joint_set="xr_egopose16", load_images=images, transform=transform)
@@ -120,22 +122,10 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _checkpoint(path: Path | None) -> Path:
-    """``--checkpoint``, or the shipped model (FileNotFoundError naming it when it is not there)."""
-    if path is not None:
-        return path
-    from pipeline.models import default_checkpoint
-
-    default = default_checkpoint("fisheye")
-    if not default.is_file():
-        raise FileNotFoundError(f"no --checkpoint given and the shipped model {default} does not exist")
-    return default
-
-
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``evaluate``."""
     p.add_argument("--checkpoint", type=Path, default=None,
-                   help="checkpoint (default: the shipped model, pipeline.models.default_checkpoint('fisheye'))")
+                   help="checkpoint (default: the shipped model, pipeline.common.models.default_checkpoint('fisheye'))")
     p.add_argument("--data", required=True,
                    help=f"'{MOCAP}' (held-out mocap pairs; 2D ground truth as input) or a dataset folder")
     p.add_argument("--test-clips", nargs="*", default=None,
@@ -151,7 +141,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     """``evaluate``: MPJPE (mm, camera frame, no alignment) overall and per joint."""
     try:
-        args.checkpoint = _checkpoint(args.checkpoint)
+        args.checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
         model, data = load_model(args.checkpoint, map_location=args.device)
         if args.data == MOCAP:
             held = HELD_OUT_CLIPS if args.test_clips is None else tuple(args.test_clips)
@@ -181,7 +171,7 @@ def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``estimate``."""
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="a full-model checkpoint (default: the shipped model, "
-                        "pipeline.models.default_checkpoint('fisheye'))")
+                        "pipeline.common.models.default_checkpoint('fisheye'))")
     p.add_argument("--image", required=True, type=input_file,
                    help="input image (PNG/JPEG; a relative path not found here is looked up in the data directory)")
     p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
@@ -195,12 +185,12 @@ def run_estimate(args: argparse.Namespace) -> int:
     from datagen.dataset.estimate_file import write_estimate
     from datagen.dataset.layout import DatasetError
     from datagen.dataset.reader import read_image
-
-    from .estimate import confidence_threshold, estimate_image
+    from pipeline.fisheye.estimate import confidence_threshold, estimate_image
 
     try:
         camera = json.loads(args.camera.read_text()) if args.camera is not None else None
-        model, data = load_model(_checkpoint(args.checkpoint), kind="full", map_location=args.device)
+        checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
+        model, data = load_model(checkpoint, kind="full", map_location=args.device)
         est = estimate_image(model, read_image(args.image), image=str(args.image.resolve()), camera=camera,
                              confidence_threshold=confidence_threshold(data.meta))
         write_estimate(args.out, est)  # validates (raises EstimateFileError, a ValueError) and adds parents

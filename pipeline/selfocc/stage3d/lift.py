@@ -4,7 +4,7 @@ Conventions: 3D in metres in the OpenCV camera frame (x right, y down, z forward
 2D joints are pixels of a pinhole camera with known intrinsics ``K`` (paper: "we assume the
 internal camera parameters A to be known"). Every camera, real or synthetic, is assumed level
 (no roll or pitch), like the 16 training views, so that changing the view is a rotation about
-the camera y axis (:func:`pipeline.selfocc.data.relative_view_rotation`).
+the camera y axis (:func:`pipeline.selfocc.stage3d.data.relative_view_rotation`).
 
 Steps, with their functions:
 
@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .data import N_VIEWS, relative_view_rotation, view_world_to_camera
+from pipeline.selfocc.stage3d.data import N_VIEWS, relative_view_rotation, view_world_to_camera
 
 # --------------------------------------------------------------------------- kinematic limits
 
@@ -68,7 +68,7 @@ def _sph(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class BoneAngleLimits:
     """Allowed directions of each bone in the body frame, learnt from training poses.
 
-    The body frame is :mod:`pipeline.selfocc.data`'s: pelvis-centred, facing -y, left +x, Z up.
+    The body frame is :mod:`pipeline.selfocc.stage3d.data`'s: pelvis-centred, facing -y, left +x, Z up.
     A bone direction has elevation ``asin(d_z)`` in [-90, 90] degrees and azimuth
     ``atan2(d_y, d_x)``; the sphere is cut into ``n_elevation x n_azimuth`` cells and a cell is
     allowed when a training bone fell in it or within ``dilate`` cells of one (azimuth wraps
@@ -525,23 +525,3 @@ def lift(pixels: np.ndarray, K: np.ndarray, view: int, synthetic_views: Iterable
     return LiftResult(joints_3d_cam=joints_v @ R_c, root_depth=Z, lengths_m=ln * Z, dz_factorised=dz * Z,
                       signs=signs, sign_source=source, ambiguous_initial=amb0.ambiguous,
                       views_used=[v.offset for v in views], length_shortfall=short)
-
-
-# --------------------------------------------------------------------------- evaluation
-
-
-def procrustes_align(pred: np.ndarray, gt: np.ndarray, scale: bool = False) -> np.ndarray:
-    """``pred (J, 3)`` rigidly aligned to ``gt`` (rotation + translation, and scale when asked; Kabsch/Umeyama)."""
-    mp, mg = pred.mean(axis=0), gt.mean(axis=0)
-    P, G = pred - mp, gt - mg
-    U, S, Vt = np.linalg.svd(P.T @ G)
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.diag([1.0, 1.0, d])
-    R = U @ D @ Vt                      # P @ R ~ G
-    s = float(np.sum(S * np.diag(D)) / np.sum(P * P)) if scale else 1.0
-    return s * P @ R + mg
-
-
-def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
-    """Mean per-joint position error (units of the inputs, metres here)."""
-    return float(np.linalg.norm(np.asarray(pred) - np.asarray(gt), axis=-1).mean())

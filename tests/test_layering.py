@@ -285,6 +285,34 @@ def test_nothing_imports_the_demo() -> None:
     assert not bad, "the demo is imported from below it:\n" + "\n".join(imp.where() for imp in bad)
 
 
+#: datagen's packages in flow order (docs/architecture.md): each imports only those before it.
+DATAGEN_LAYERS = ("core", "render", "mocap", "bodies", "retarget", "dataset", "blender", "cli")
+
+#: Upward imports on purpose: (importing module, imported package) with the reason.
+DATAGEN_UPWARD_ALLOWED = {
+    # the generation driver renders in this process when it runs inside Blender (lazy import)
+    ("datagen.dataset.generate", "blender"): "in-process rendering inside Blender",
+}
+
+
+def _datagen_layer(module: str) -> str | None:
+    parts = module.split(":")[0].split(".")
+    return parts[1] if len(parts) > 2 and parts[0] == "datagen" and parts[1] in DATAGEN_LAYERS else None
+
+
+def test_datagen_layers_import_only_downwards() -> None:
+    """``python -m`` shims (``pkg/__main__.py``, ``__main__`` blocks) may hand over to ``datagen.cli``."""
+    bad = []
+    for imp in graph().imports:
+        src, dst = _datagen_layer(imp.module), _datagen_layer(imp.target)
+        if src is None or dst is None or imp.module.endswith("__main__"):
+            continue
+        if (DATAGEN_LAYERS.index(dst) > DATAGEN_LAYERS.index(src)
+                and (imp.module.split(":")[0], dst) not in DATAGEN_UPWARD_ALLOWED):
+            bad.append(imp)
+    assert not bad, "datagen imports against the flow (DATAGEN_LAYERS):\n" + "\n".join(imp.where() for imp in bad)
+
+
 #: The two estimators share code only through ``pipeline.common``; the command lines
 #: (``pipeline.cli``) sit on top of both.
 ESTIMATOR_PACKAGES = ("pipeline.selfocc", "pipeline.fisheye")

@@ -110,83 +110,11 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
                 raise MocapError(f"bone {bone.name!r} has no 'end'", path, line=bone.line)
             continue
         if section == ":units":
-            if key == "length" and len(toks) > 1:
-                sk.length_unit = parse_float(toks[1], path, ln, "length")
-                if sk.length_unit <= 0:
-                    raise MocapError("':units length' must be positive", path, line=ln, field="length")
-            elif key == "angle" and len(toks) > 1:
-                a = toks[1].lower()
-                if a not in ("deg", "rad"):
-                    raise MocapError(
-                        f"angle unit {toks[1]!r} (expected deg or rad)", path, line=ln, field="angle"
-                    )
-                sk.angle_deg = a == "deg"
+            _asf_units_line(sk, path, ln, key, toks)
         elif section == ":root":
-            if key == "order":
-                order = [t.upper() for t in toks[1:]]
-                okset = {"TX", "TY", "TZ", "RX", "RY", "RZ"}
-                badt = [t for t in order if t not in okset]
-                if badt or len(set(order)) != len(order):
-                    raise MocapError(f"bad ':root order' entries {toks[1:]}", path, line=ln, field="order")
-                sk.root_order = order
-            elif key == "axis":
-                if len(toks) < 2 or sorted(toks[1].upper()) != ["X", "Y", "Z"]:
-                    raise MocapError("':root axis' must be a permutation of XYZ", path, line=ln, field="axis")
-                sk.root_axis_order = toks[1].upper()
-            elif key == "position":
-                sk.root_position = _floats(path, ln, toks[1:], 3, "position")
-            elif key == "orientation":
-                sk.root_orientation = _floats(path, ln, toks[1:], 3, "orientation")
+            _asf_root_line(sk, path, ln, key, toks)
         elif section == ":bonedata":
-            if key == "begin":
-                if bone is not None:
-                    raise MocapError(f"'begin' inside bone {bone.name!r}", path, line=ln)
-                bone = AsfBone(name="", line=ln)
-                continue
-            if bone is None:
-                raise MocapError(f"{toks[0]!r} outside a begin/end block", path, line=ln)
-            if key == "end":
-                _check_bone(path, bone)
-                if bone.name in sk.bones or bone.name == "root":
-                    raise MocapError(f"duplicate bone name {bone.name!r}", path, line=bone.line, field="name")
-                sk.bones[bone.name] = bone
-                bone = None
-            elif key == "name":
-                if len(toks) < 2:
-                    raise MocapError("bone 'name' without a value", path, line=ln, field="name")
-                bone.name = toks[1]
-            elif key == "direction":
-                d = _floats(path, ln, toks[1:], 3, "direction")
-                nrm = np.linalg.norm(d)
-                bone.direction = d / nrm if nrm > 0 else d
-            elif key == "length":
-                bone.length = float(_floats(path, ln, toks[1:], 1, "length")[0])
-            elif key == "axis":
-                bone.axis = _floats(path, ln, toks[1:], 3, "axis")
-                order = toks[4].upper() if len(toks) > 4 else "XYZ"
-                if sorted(order) != ["X", "Y", "Z"]:
-                    raise MocapError(
-                        f"axis order {order!r} is not a permutation of XYZ", path, line=ln, field="axis"
-                    )
-                bone.axis_order = order
-            elif key == "dof":
-                dofs = [t.lower() for t in toks[1:]]
-                for d in dofs:
-                    if d not in _ROT_DOFS:
-                        raise MocapError(
-                            f"unsupported dof {d!r} for bone {bone.name or '?'} (rx, ry, rz are supported)",
-                            path,
-                            line=ln,
-                            field="dof",
-                        )
-                if len(set(dofs)) != len(dofs):
-                    raise MocapError(f"repeated dof in {toks[1:]}", path, line=ln, field="dof")
-                bone.dof = dofs
-            elif key == "limits" or key.startswith("("):
-                nums = re.findall(r"[-+]?(?:inf|\d*\.?\d+(?:[eE][-+]?\d+)?)", s.lower())
-                for a, b in zip(nums[0::2], nums[1::2], strict=False):
-                    bone.limits.append((float(a), float(b)))
-            # id, bodymass, cofmass and unknown keys are ignored
+            bone = _asf_bonedata_line(sk, bone, path, ln, key, toks, s)
         elif section == ":hierarchy":
             if key == "begin":
                 in_hier = True
@@ -200,7 +128,107 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
         raise MocapError("no ':bonedata' section (not an ASF file?)", path, line=1)
     if ":hierarchy" not in seen_sections:
         raise MocapError("no ':hierarchy' section", path, line=len(lines))
-    # hierarchy
+    _asf_link_hierarchy(sk, path, hier_lines)
+    sk.order = _asf_depth_first_order(sk, path)
+    return sk
+
+
+def _asf_units_line(sk: AsfSkeleton, path: Path, ln: int, key: str, toks: list[str]) -> None:
+    """Apply one ``:units`` line (``length``, ``angle``; other keys are ignored) to ``sk``."""
+    if key == "length" and len(toks) > 1:
+        sk.length_unit = parse_float(toks[1], path, ln, "length")
+        if sk.length_unit <= 0:
+            raise MocapError("':units length' must be positive", path, line=ln, field="length")
+    elif key == "angle" and len(toks) > 1:
+        a = toks[1].lower()
+        if a not in ("deg", "rad"):
+            raise MocapError(
+                f"angle unit {toks[1]!r} (expected deg or rad)", path, line=ln, field="angle"
+            )
+        sk.angle_deg = a == "deg"
+
+
+def _asf_root_line(sk: AsfSkeleton, path: Path, ln: int, key: str, toks: list[str]) -> None:
+    """Apply one ``:root`` line (``order``, ``axis``, ``position``, ``orientation``) to ``sk``."""
+    if key == "order":
+        order = [t.upper() for t in toks[1:]]
+        okset = {"TX", "TY", "TZ", "RX", "RY", "RZ"}
+        badt = [t for t in order if t not in okset]
+        if badt or len(set(order)) != len(order):
+            raise MocapError(f"bad ':root order' entries {toks[1:]}", path, line=ln, field="order")
+        sk.root_order = order
+    elif key == "axis":
+        if len(toks) < 2 or sorted(toks[1].upper()) != ["X", "Y", "Z"]:
+            raise MocapError("':root axis' must be a permutation of XYZ", path, line=ln, field="axis")
+        sk.root_axis_order = toks[1].upper()
+    elif key == "position":
+        sk.root_position = _floats(path, ln, toks[1:], 3, "position")
+    elif key == "orientation":
+        sk.root_orientation = _floats(path, ln, toks[1:], 3, "orientation")
+
+
+def _asf_bonedata_line(
+    sk: AsfSkeleton, bone: AsfBone | None, path: Path, ln: int, key: str, toks: list[str], s: str
+) -> AsfBone | None:
+    """Handle one ``:bonedata`` line; returns the bone block still open after it (None after ``end``)."""
+    if key == "begin":
+        if bone is not None:
+            raise MocapError(f"'begin' inside bone {bone.name!r}", path, line=ln)
+        return AsfBone(name="", line=ln)
+    if bone is None:
+        raise MocapError(f"{toks[0]!r} outside a begin/end block", path, line=ln)
+    if key == "end":
+        _check_bone(path, bone)
+        if bone.name in sk.bones or bone.name == "root":
+            raise MocapError(f"duplicate bone name {bone.name!r}", path, line=bone.line, field="name")
+        sk.bones[bone.name] = bone
+        return None
+    _asf_bone_field(bone, path, ln, key, toks, s)
+    return bone
+
+
+def _asf_bone_field(bone: AsfBone, path: Path, ln: int, key: str, toks: list[str], s: str) -> None:
+    """Apply one field line (``name``, ``direction``, ``length``, ``axis``, ``dof``, limits) to ``bone``."""
+    if key == "name":
+        if len(toks) < 2:
+            raise MocapError("bone 'name' without a value", path, line=ln, field="name")
+        bone.name = toks[1]
+    elif key == "direction":
+        d = _floats(path, ln, toks[1:], 3, "direction")
+        nrm = np.linalg.norm(d)
+        bone.direction = d / nrm if nrm > 0 else d
+    elif key == "length":
+        bone.length = float(_floats(path, ln, toks[1:], 1, "length")[0])
+    elif key == "axis":
+        bone.axis = _floats(path, ln, toks[1:], 3, "axis")
+        order = toks[4].upper() if len(toks) > 4 else "XYZ"
+        if sorted(order) != ["X", "Y", "Z"]:
+            raise MocapError(
+                f"axis order {order!r} is not a permutation of XYZ", path, line=ln, field="axis"
+            )
+        bone.axis_order = order
+    elif key == "dof":
+        dofs = [t.lower() for t in toks[1:]]
+        for d in dofs:
+            if d not in _ROT_DOFS:
+                raise MocapError(
+                    f"unsupported dof {d!r} for bone {bone.name or '?'} (rx, ry, rz are supported)",
+                    path,
+                    line=ln,
+                    field="dof",
+                )
+        if len(set(dofs)) != len(dofs):
+            raise MocapError(f"repeated dof in {toks[1:]}", path, line=ln, field="dof")
+        bone.dof = dofs
+    elif key == "limits" or key.startswith("("):
+        nums = re.findall(r"[-+]?(?:inf|\d*\.?\d+(?:[eE][-+]?\d+)?)", s.lower())
+        for a, b in zip(nums[0::2], nums[1::2], strict=False):
+            bone.limits.append((float(a), float(b)))
+    # id, bodymass, cofmass and unknown keys are ignored
+
+
+def _asf_link_hierarchy(sk: AsfSkeleton, path: Path, hier_lines: list[tuple[int, list[str]]]) -> None:
+    """Fill ``sk.parent``/``sk.children`` from the ``:hierarchy`` lines; every bone needs a parent."""
     for ln, toks in hier_lines:
         par = toks[0]
         if par != "root" and par not in sk.bones:
@@ -215,6 +243,10 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
     orphans = [b for b in sk.bones if b not in sk.parent]
     if orphans:
         raise MocapError(f"bones missing from ':hierarchy': {', '.join(orphans)}", path, field=orphans[0])
+
+
+def _asf_depth_first_order(sk: AsfSkeleton, path: Path) -> list[str]:
+    """``"root"`` and every bone, parents before children (depth first); refuses cycles."""
     order = []
     stack = ["root"]
     while stack:
@@ -224,8 +256,7 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
     if len(order) != len(sk.bones) + 1:
         lost = [b for b in sk.bones if b not in set(order)]
         raise MocapError(f"':hierarchy' has a cycle or unreachable bones: {', '.join(lost)}", path)
-    sk.order = order
-    return sk
+    return order
 
 
 def _check_bone(path: Path, bone: AsfBone) -> None:
@@ -258,9 +289,29 @@ def parse_amc(path: str | Path, sk: AsfSkeleton) -> tuple[np.ndarray, dict[str, 
     """
     path = Path(path)
     lines = read_lines(path)
-    deg = sk.angle_deg
     ndof = {"root": len(sk.root_order)}
     ndof.update({b: len(bone.dof) for b, bone in sk.bones.items()})
+    start, deg = _amc_header(path, lines, sk.angle_deg)
+    vals, where, lnos, frame_ids, frame_lines = _amc_scan_frames(path, lines, start, sk, ndof)
+    F = len(frame_ids)
+    if F == 0:
+        raise MocapError("AMC file has no frames", path, line=len(lines))
+    fids = np.array(frame_ids, dtype=np.int64)
+    if len(fids) > 1 and np.any(np.diff(fids) <= 0):
+        k = int(np.flatnonzero(np.diff(fids) <= 0)[0]) + 1
+        raise MocapError(f"frame number {fids[k]} does not increase", path, line=frame_lines[k])
+    out: dict[str, np.ndarray] = {}
+    for b, n in ndof.items():
+        out[b] = _amc_bone_values(path, b, n, F, vals[b], where[b], lnos[b], frame_ids, frame_lines)
+    return fids, out, deg
+
+
+def _amc_header(path: Path, lines: list[str], deg: bool) -> tuple[int, bool]:
+    """Skip the header (comments, ``:FULLY-SPECIFIED``, ``:DEGREES``/``:RADIANS``).
+
+    Returns:
+        ``(index of the first data line, degrees)``, ``deg`` being the default.
+    """
     start = None
     for i, raw in enumerate(lines):
         s = raw.strip()
@@ -277,6 +328,19 @@ def parse_amc(path: str | Path, sk: AsfSkeleton) -> tuple[np.ndarray, dict[str, 
         break
     if start is None:
         raise MocapError("AMC file has no frames", path, line=len(lines))
+    return start, deg
+
+
+def _amc_scan_frames(
+    path: Path, lines: list[str], start: int, sk: AsfSkeleton, ndof: dict[str, int]
+) -> tuple[dict[str, list[str]], dict[str, list[int]], dict[str, list[int]], list[int], list[int]]:
+    """Collect the data lines from ``start`` on, checking bone names and value counts.
+
+    Returns:
+        ``(values, frame_index, line_numbers, frame_ids, frame_lines)``: per bone its
+        value tokens, the frame index and the line number of each occurrence; then
+        the file's frame numbers and the line each stands on.
+    """
     vals: dict[str, list[str]] = {b: [] for b in ndof}
     where: dict[str, list[int]] = {b: [] for b in ndof}  # frame index per occurrence
     lnos: dict[str, list[int]] = {b: [] for b in ndof}
@@ -320,47 +384,51 @@ def parse_amc(path: str | Path, sk: AsfSkeleton) -> tuple[np.ndarray, dict[str, 
         vals[head].extend(parts[1:])
         where[head].append(f)
         lnos[head].append(i + 1)
-    F = f + 1
-    if F == 0:
-        raise MocapError("AMC file has no frames", path, line=len(lines))
-    fids = np.array(frame_ids, dtype=np.int64)
-    if len(fids) > 1 and np.any(np.diff(fids) <= 0):
-        k = int(np.flatnonzero(np.diff(fids) <= 0)[0]) + 1
-        raise MocapError(f"frame number {fids[k]} does not increase", path, line=frame_lines[k])
-    out: dict[str, np.ndarray] = {}
-    for b, n in ndof.items():
-        occ = np.array(where[b], dtype=np.int64)
-        if n == 0:
-            out[b] = np.zeros((F, 0))
-            continue
-        expect = np.arange(F)
-        if len(occ) != F or np.any(occ != expect):
-            # find the first frame where the bone is missing or repeated
-            counts = np.bincount(occ, minlength=F) if len(occ) else np.zeros(F, dtype=np.int64)
-            k = int(np.flatnonzero(counts != 1)[0])
-            problem = "missing" if counts[k] == 0 else f"given {int(counts[k])} times"
-            raise MocapError(
-                f"bone {b!r} is {problem} in frame {frame_ids[k]}", path, line=frame_lines[k], field=b
-            )
-        try:
-            arr = np.array(vals[b], dtype=np.float64).reshape(F, n)
-        except ValueError:
-            for r, ln in enumerate(lnos[b]):
-                for tok in vals[b][r * n : (r + 1) * n]:
-                    try:
-                        float(tok)
-                    except ValueError:
-                        raise MocapError(
-                            f"value {tok!r} for bone {b!r} is not a number", path, line=ln, field=b
-                        ) from None
-            raise
-        if not np.isfinite(arr).all():
-            r, c = np.argwhere(~np.isfinite(arr))[0]
-            raise MocapError(
-                f"value {arr[r, c]!r} for bone {b!r} is not finite", path, line=lnos[b][r], field=b
-            )
-        out[b] = arr
-    return fids, out, deg
+    return vals, where, lnos, frame_ids, frame_lines
+
+
+def _amc_bone_values(
+    path: Path,
+    b: str,
+    n: int,
+    F: int,
+    vals: list[str],
+    where: list[int],
+    lnos: list[int],
+    frame_ids: list[int],
+    frame_lines: list[int],
+) -> np.ndarray:
+    """One bone's ``(F, n)`` values; refuses a bone missing or repeated in a frame, and bad numbers."""
+    occ = np.array(where, dtype=np.int64)
+    if n == 0:
+        return np.zeros((F, 0))
+    expect = np.arange(F)
+    if len(occ) != F or np.any(occ != expect):
+        # find the first frame where the bone is missing or repeated
+        counts = np.bincount(occ, minlength=F) if len(occ) else np.zeros(F, dtype=np.int64)
+        k = int(np.flatnonzero(counts != 1)[0])
+        problem = "missing" if counts[k] == 0 else f"given {int(counts[k])} times"
+        raise MocapError(
+            f"bone {b!r} is {problem} in frame {frame_ids[k]}", path, line=frame_lines[k], field=b
+        )
+    try:
+        arr = np.array(vals, dtype=np.float64).reshape(F, n)
+    except ValueError:
+        for r, ln in enumerate(lnos):
+            for tok in vals[r * n : (r + 1) * n]:
+                try:
+                    float(tok)
+                except ValueError:
+                    raise MocapError(
+                        f"value {tok!r} for bone {b!r} is not a number", path, line=ln, field=b
+                    ) from None
+        raise
+    if not np.isfinite(arr).all():
+        r, c = np.argwhere(~np.isfinite(arr))[0]
+        raise MocapError(
+            f"value {arr[r, c]!r} for bone {b!r} is not finite", path, line=lnos[r], field=b
+        )
+    return arr
 
 
 def find_asf(amc_path: str | Path) -> Path:
@@ -447,58 +515,12 @@ def load_asf_amc(
     """
     sk = parse_asf(asf)
     order = sk.order
-    J = len(order)
-    index = {b: k for k, b in enumerate(order)}
-    parents = np.array([-1] + [index[sk.parent[b]] for b in order[1:]], dtype=np.int64)
-    vec = {b: sk.bones[b].direction * sk.bones[b].length for b in sk.bones}
-    offsets = np.zeros((J, 3))
-    offsets[0] = sk.root_position
-    for k, b in enumerate(order[1:], start=1):
-        p = sk.parent[b]
-        offsets[k] = 0.0 if p == "root" else vec[p]
-    leaves = [b for b in order[1:] if not sk.children.get(b)]
-    end_par = np.array([index[b] for b in leaves], dtype=np.int64)
-    end_off = np.array([vec[b] for b in leaves]).reshape(-1, 3)
-
+    parents, offsets, end_par, end_off = _rest_skeleton(sk)
     if amc is None:
-        # rest pose: root at ':root position', no rotation
-        fids = np.array([0])
-        values = {b: np.zeros((1, len(bone.dof))) for b, bone in sk.bones.items()}
-        values["root"] = np.array(
-            [[sk.root_position["XYZ".index(t[1])] if t[0] == "T" else 0.0 for t in sk.root_order]]
-        )
-        deg = sk.angle_deg
+        fids, values, deg = _rest_pose_values(sk)
     else:
         fids, values, deg = parse_amc(amc, sk)
-    F = len(fids)
-
-    rots = np.empty((F, J, 3, 3))
-    trans = np.broadcast_to(offsets, (F, J, 3)).copy()
-    # root
-    C = _axis_matrix(sk.root_orientation, sk.root_axis_order, sk.angle_deg)
-    rv = values["root"]
-    r_axes = [t[1] for t in sk.root_order if t[0] == "R"]
-    r_cols = [c for c, t in enumerate(sk.root_order) if t[0] == "R"]
-    ang = rv[:, r_cols]
-    ang = np.deg2rad(ang) if deg else ang
-    rev = "".join(r_axes)[::-1]
-    M = euler_product(ang[:, ::-1], rev)
-    rots[:, 0] = C @ M @ C.T
-    for c, t in enumerate(sk.root_order):
-        if t[0] == "T":
-            trans[:, 0, "XYZ".index(t[1])] = rv[:, c]
-    # bones
-    for k, b in enumerate(order[1:], start=1):
-        bone = sk.bones[b]
-        C = _axis_matrix(bone.axis, bone.axis_order, sk.angle_deg)
-        v = values[b]
-        if bone.dof:
-            a = np.deg2rad(v) if deg else v
-            rev = "".join(_ROT_DOFS[d] for d in bone.dof)[::-1]
-            M = euler_product(a[:, ::-1], rev)
-            rots[:, k] = C @ M @ C.T
-        else:
-            rots[:, k] = np.eye(3)
+    rots, trans = _local_transforms(sk, values, deg, offsets, len(fids))
 
     from datagen.mocap.bvh import rest_extent_units
 
@@ -526,3 +548,71 @@ def load_asf_amc(
             "degrees": deg,
         },
     )
+
+
+def _rest_skeleton(sk: AsfSkeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(parents, offsets, end_site_parents, end_site_offsets)`` of the skeleton, ASF units and frame.
+
+    A bone's joint sits at its start, so its offset is its parent bone's vector
+    (zero under the root); every leaf bone gets an end site at its end.
+    """
+    order = sk.order
+    J = len(order)
+    index = {b: k for k, b in enumerate(order)}
+    parents = np.array([-1] + [index[sk.parent[b]] for b in order[1:]], dtype=np.int64)
+    vec = {b: sk.bones[b].direction * sk.bones[b].length for b in sk.bones}
+    offsets = np.zeros((J, 3))
+    offsets[0] = sk.root_position
+    for k, b in enumerate(order[1:], start=1):
+        p = sk.parent[b]
+        offsets[k] = 0.0 if p == "root" else vec[p]
+    leaves = [b for b in order[1:] if not sk.children.get(b)]
+    end_par = np.array([index[b] for b in leaves], dtype=np.int64)
+    end_off = np.array([vec[b] for b in leaves]).reshape(-1, 3)
+    return parents, offsets, end_par, end_off
+
+
+def _rest_pose_values(sk: AsfSkeleton) -> tuple[np.ndarray, dict[str, np.ndarray], bool]:
+    """One frame of AMC-like values for the rest pose: root at ``:root position``, no rotation."""
+    fids = np.array([0])
+    values = {b: np.zeros((1, len(bone.dof))) for b, bone in sk.bones.items()}
+    values["root"] = np.array(
+        [[sk.root_position["XYZ".index(t[1])] if t[0] == "T" else 0.0 for t in sk.root_order]]
+    )
+    return fids, values, sk.angle_deg
+
+
+def _local_transforms(
+    sk: AsfSkeleton, values: dict[str, np.ndarray], deg: bool, offsets: np.ndarray, F: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame local rotations ``(F, J, 3, 3)`` (``C @ M @ C^-1``) and translations ``(F, J, 3)``."""
+    order = sk.order
+    J = len(order)
+    rots = np.empty((F, J, 3, 3))
+    trans = np.broadcast_to(offsets, (F, J, 3)).copy()
+    # root
+    C = _axis_matrix(sk.root_orientation, sk.root_axis_order, sk.angle_deg)
+    rv = values["root"]
+    r_axes = [t[1] for t in sk.root_order if t[0] == "R"]
+    r_cols = [c for c, t in enumerate(sk.root_order) if t[0] == "R"]
+    ang = rv[:, r_cols]
+    ang = np.deg2rad(ang) if deg else ang
+    rev = "".join(r_axes)[::-1]
+    M = euler_product(ang[:, ::-1], rev)
+    rots[:, 0] = C @ M @ C.T
+    for c, t in enumerate(sk.root_order):
+        if t[0] == "T":
+            trans[:, 0, "XYZ".index(t[1])] = rv[:, c]
+    # bones
+    for k, b in enumerate(order[1:], start=1):
+        bone = sk.bones[b]
+        C = _axis_matrix(bone.axis, bone.axis_order, sk.angle_deg)
+        v = values[b]
+        if bone.dof:
+            a = np.deg2rad(v) if deg else v
+            rev = "".join(_ROT_DOFS[d] for d in bone.dof)[::-1]
+            M = euler_product(a[:, ::-1], rev)
+            rots[:, k] = C @ M @ C.T
+        else:
+            rots[:, k] = np.eye(3)
+    return rots, trans

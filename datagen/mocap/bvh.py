@@ -61,6 +61,7 @@ def _tokens(lines: list[str], stop: int) -> list[tuple[str, int]]:
     return out
 
 
+# long function: one token state machine (block stack, pending '{', End Site flag) reads best whole
 def _parse_hierarchy(path: Path, lines: list[str], motion_idx: int) -> list[_Joint]:
     """Parse HIERARCHY ... up to line index ``motion_idx`` (the MOTION line)."""
     toks = _tokens(lines, motion_idx)
@@ -76,11 +77,6 @@ def _parse_hierarchy(path: Path, lines: list[str], motion_idx: int) -> list[_Joi
     pending: int | None = None  # joint/end site opened but '{' not yet seen
     pending_end = False
     end_site_offset_seen = True
-
-    def need(k: int, what: str, ln: int) -> None:
-        if pos + k > n:
-            raise MocapError(f"file ends inside {what}", path, line=ln)
-
     while pos < n:
         tok, ln = toks[pos]
         key = tok.upper()
@@ -93,19 +89,7 @@ def _parse_hierarchy(path: Path, lines: list[str], motion_idx: int) -> list[_Joi
                 raise MocapError("ROOT inside another joint's block", path, line=ln)
             if stack and stack[-1] == -1:
                 raise MocapError("JOINT inside an End Site block", path, line=ln)
-            words = []
-            pos += 1
-            while pos < n and toks[pos][1] == ln and toks[pos][0] != "{":
-                words.append(toks[pos][0])
-                pos += 1
-            if not words:
-                raise MocapError(f"{tok} without a name", path, line=ln)
-            name = "_".join(words)
-            if name in names:
-                base, k = name, 1
-                while (name := f"{base}.{k:03d}") in names:
-                    k += 1
-            names.add(name)
+            name, pos = _joint_name(path, toks, pos, names)
             parent = stack[-1] if stack else -1
             joints.append(_Joint(name, parent, ln))
             pending, pending_end = len(joints) - 1, False
@@ -145,7 +129,7 @@ def _parse_hierarchy(path: Path, lines: list[str], motion_idx: int) -> list[_Joi
         if key == "OFFSET":
             if not stack:
                 raise MocapError("OFFSET outside of a joint block", path, line=ln)
-            need(4, "OFFSET", ln)
+            _need(path, toks, pos, 4, "OFFSET", ln)
             vals = np.array(
                 [parse_float(toks[pos + k][0], path, toks[pos + k][1], "OFFSET") for k in (1, 2, 3)]
             )
@@ -161,34 +145,7 @@ def _parse_hierarchy(path: Path, lines: list[str], motion_idx: int) -> list[_Joi
         if key == "CHANNELS":
             if not stack or stack[-1] == -1:
                 raise MocapError("CHANNELS outside of a joint block", path, line=ln)
-            need(2, "CHANNELS", ln)
-            cnt_tok = toks[pos + 1][0]
-            try:
-                cnt = int(cnt_tok)
-            except ValueError:
-                raise MocapError(f"CHANNELS count {cnt_tok!r} is not an integer", path, line=ln) from None
-            if cnt < 0 or cnt > 6:
-                raise MocapError(f"CHANNELS count {cnt} (must be 0..6)", path, line=ln)
-            need(2 + cnt, "CHANNELS", ln)
-            j = joints[stack[-1]]
-            if j.channels:
-                raise MocapError(f"second CHANNELS line for joint {j.name!r}", path, line=ln)
-            chans = []
-            for k in range(cnt):
-                ctok, cln = toks[pos + 2 + k]
-                low = ctok.lower()
-                if low not in _ROT and low not in _POS:
-                    raise MocapError(
-                        f"unknown channel {ctok!r} for joint {j.name!r} (expected Xposition, Yposition, "
-                        f"Zposition, Xrotation, Yrotation or Zrotation; CHANNELS says {cnt})",
-                        path,
-                        line=cln,
-                    )
-                if low in chans:
-                    raise MocapError(f"channel {ctok!r} repeated for joint {j.name!r}", path, line=cln)
-                chans.append(low)
-            j.channels = chans
-            pos += 2 + cnt
+            pos = _read_channels(path, toks, pos, joints[stack[-1]])
             continue
         raise MocapError(f"unexpected token {tok!r} in HIERARCHY", path, line=ln)
     if stack or pending is not None or pending_end:
@@ -197,6 +154,68 @@ def _parse_hierarchy(path: Path, lines: list[str], motion_idx: int) -> list[_Joi
     if not joints:
         raise MocapError("HIERARCHY has no ROOT joint", path, line=toks[0][1])
     return joints
+
+
+def _need(path: Path, toks: list[tuple[str, int]], pos: int, k: int, what: str, ln: int) -> None:
+    """Refuse a keyword at token ``pos`` whose ``k`` tokens run past the end of the HIERARCHY."""
+    if pos + k > len(toks):
+        raise MocapError(f"file ends inside {what}", path, line=ln)
+
+
+def _joint_name(path: Path, toks: list[tuple[str, int]], pos: int, names: set[str]) -> tuple[str, int]:
+    """Read the name after the ROOT/JOINT token at ``pos``; returns ``(unique name, next token index)``.
+
+    Words on the keyword's line up to ``{`` are joined with ``_``; a name already in
+    ``names`` gets a ``.001``, ``.002``, ... suffix (as Blender does); the result is added.
+    """
+    tok, ln = toks[pos]
+    n = len(toks)
+    words = []
+    pos += 1
+    while pos < n and toks[pos][1] == ln and toks[pos][0] != "{":
+        words.append(toks[pos][0])
+        pos += 1
+    if not words:
+        raise MocapError(f"{tok} without a name", path, line=ln)
+    name = "_".join(words)
+    if name in names:
+        base, k = name, 1
+        while (name := f"{base}.{k:03d}") in names:
+            k += 1
+    names.add(name)
+    return name, pos
+
+
+def _read_channels(path: Path, toks: list[tuple[str, int]], pos: int, j: _Joint) -> int:
+    """Read the CHANNELS line at token ``pos`` into ``j.channels``; returns the next token index."""
+    ln = toks[pos][1]
+    _need(path, toks, pos, 2, "CHANNELS", ln)
+    cnt_tok = toks[pos + 1][0]
+    try:
+        cnt = int(cnt_tok)
+    except ValueError:
+        raise MocapError(f"CHANNELS count {cnt_tok!r} is not an integer", path, line=ln) from None
+    if cnt < 0 or cnt > 6:
+        raise MocapError(f"CHANNELS count {cnt} (must be 0..6)", path, line=ln)
+    _need(path, toks, pos, 2 + cnt, "CHANNELS", ln)
+    if j.channels:
+        raise MocapError(f"second CHANNELS line for joint {j.name!r}", path, line=ln)
+    chans = []
+    for k in range(cnt):
+        ctok, cln = toks[pos + 2 + k]
+        low = ctok.lower()
+        if low not in _ROT and low not in _POS:
+            raise MocapError(
+                f"unknown channel {ctok!r} for joint {j.name!r} (expected Xposition, Yposition, "
+                f"Zposition, Xrotation, Yrotation or Zrotation; CHANNELS says {cnt})",
+                path,
+                line=cln,
+            )
+        if low in chans:
+            raise MocapError(f"channel {ctok!r} repeated for joint {j.name!r}", path, line=cln)
+        chans.append(low)
+    j.channels = chans
+    return pos + 2 + cnt
 
 
 def _owner(stack: list[int]) -> int:
@@ -304,54 +323,17 @@ def load_bvh(path: str | Path, *, scale: float | str | None = None, fps: float |
     """
     path = Path(path)
     lines = read_lines(path)
-    motion_idx = next((i for i, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
-    if motion_idx is None:
-        # a 'MOTION' word inside a longer line still counts as a missing section
-        first_tok = next((ln.split()[0] for ln in lines if ln.split()), "")
-        if first_tok.upper() != "HIERARCHY":
-            raise MocapError("missing HIERARCHY keyword (not a BVH file?)", path, line=1)
-        raise MocapError("no MOTION section", path, line=len(lines))
+    motion_idx = _motion_line(path, lines)
     joints = _parse_hierarchy(path, lines, motion_idx)
     nchan = sum(len(j.channels) for j in joints)
+    nframes, frame_time, first = _motion_header(path, lines, motion_idx)
+    vals = _parse_motion(path, lines, first, nframes, nchan)
 
-    frames_txt, fi = _header_value(path, lines, motion_idx, "Frames")
-    try:
-        nframes = int(frames_txt)
-    except ValueError:
-        raise MocapError(f"'Frames:' value {frames_txt!r} is not an integer", path, line=fi + 1) from None
-    if nframes < 0:
-        raise MocapError(f"'Frames:' value {nframes} is negative", path, line=fi + 1)
-    ft_txt, ti = _header_value(path, lines, fi, "Frame Time")
-    frame_time = parse_float(ft_txt.split()[0], path, ti + 1, "'Frame Time:'")
-    if frame_time <= 0:
-        raise MocapError(f"'Frame Time:' {frame_time} must be positive", path, line=ti + 1)
-    vals = _parse_motion(path, lines, ti + 1, nframes, nchan)
-
-    J = len(joints)
     F = nframes
     names = [j.name for j in joints]
     parents = np.array([j.parent for j in joints], dtype=np.int64)
     offsets = np.stack([j.offset for j in joints])  # file units, Y up
-    trans = np.broadcast_to(offsets, (F, J, 3)).copy()
-    rots = np.empty((F, J, 3, 3))
-    col = 0
-    for k, j in enumerate(joints):
-        rot_axes = ""
-        rot_cols = []
-        pos_cols = {}
-        for c in j.channels:
-            if c in _ROT:
-                rot_axes += _ROT[c]
-                rot_cols.append(col)
-            else:
-                pos_cols[_POS[c]] = col
-            col += 1
-        if pos_cols:
-            t = np.zeros((F, 3))
-            for axis, cc in pos_cols.items():
-                t[:, axis] = vals[:, cc]
-            trans[:, k] = t
-        rots[:, k] = euler_product(np.deg2rad(vals[:, rot_cols]), rot_axes)
+    trans, rots = _joint_transforms(joints, vals, offsets, F)
 
     end_par = np.array([k for k, j in enumerate(joints) for _ in j.end_offsets], dtype=np.int64)
     end_off = np.array([o for j in joints for o in j.end_offsets]).reshape(-1, 3)
@@ -384,6 +366,62 @@ def load_bvh(path: str | Path, *, scale: float | str | None = None, fps: float |
         channels=[tuple(j.channels) for j in joints],
         meta={"frame_time": frame_time, "unit": unit, "channel_count": nchan},
     )
+
+
+def _motion_line(path: Path, lines: list[str]) -> int:
+    """Index of the line that is exactly ``MOTION``; refuses a file without one."""
+    motion_idx = next((i for i, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
+    if motion_idx is None:
+        # a 'MOTION' word inside a longer line still counts as a missing section
+        first_tok = next((ln.split()[0] for ln in lines if ln.split()), "")
+        if first_tok.upper() != "HIERARCHY":
+            raise MocapError("missing HIERARCHY keyword (not a BVH file?)", path, line=1)
+        raise MocapError("no MOTION section", path, line=len(lines))
+    return motion_idx
+
+
+def _motion_header(path: Path, lines: list[str], motion_idx: int) -> tuple[int, float, int]:
+    """Read ``Frames:`` and ``Frame Time:`` after MOTION; returns ``(frames, frame time, first data line index)``."""
+    frames_txt, fi = _header_value(path, lines, motion_idx, "Frames")
+    try:
+        nframes = int(frames_txt)
+    except ValueError:
+        raise MocapError(f"'Frames:' value {frames_txt!r} is not an integer", path, line=fi + 1) from None
+    if nframes < 0:
+        raise MocapError(f"'Frames:' value {nframes} is negative", path, line=fi + 1)
+    ft_txt, ti = _header_value(path, lines, fi, "Frame Time")
+    frame_time = parse_float(ft_txt.split()[0], path, ti + 1, "'Frame Time:'")
+    if frame_time <= 0:
+        raise MocapError(f"'Frame Time:' {frame_time} must be positive", path, line=ti + 1)
+    return nframes, frame_time, ti + 1
+
+
+def _joint_transforms(
+    joints: list[_Joint], vals: np.ndarray, offsets: np.ndarray, F: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local translations ``(F, J, 3)`` (OFFSET, or the position channels) and rotations ``(F, J, 3, 3)``."""
+    J = len(joints)
+    trans = np.broadcast_to(offsets, (F, J, 3)).copy()
+    rots = np.empty((F, J, 3, 3))
+    col = 0
+    for k, j in enumerate(joints):
+        rot_axes = ""
+        rot_cols = []
+        pos_cols = {}
+        for c in j.channels:
+            if c in _ROT:
+                rot_axes += _ROT[c]
+                rot_cols.append(col)
+            else:
+                pos_cols[_POS[c]] = col
+            col += 1
+        if pos_cols:
+            t = np.zeros((F, 3))
+            for axis, cc in pos_cols.items():
+                t[:, axis] = vals[:, cc]
+            trans[:, k] = t
+        rots[:, k] = euler_product(np.deg2rad(vals[:, rot_cols]), rot_axes)
+    return trans, rots
 
 
 def rest_extent_units(

@@ -204,8 +204,6 @@ def verify_dataset(out_dir: str | Path, check_files: bool = True) -> list[str]:
     files lack a label; the number of labels matches ``num_samples``. The geometric checks
     (projection, visibility) are the independent checker's (``../shared/tools/check_dataset.py``).
     """
-    from datagen.core.cameras import CameraModelError, from_dict
-
     out = Path(out_dir)
     problems: list[str] = []
     try:
@@ -224,57 +222,82 @@ def verify_dataset(out_dir: str | Path, check_files: bool = True) -> list[str]:
         except DatasetError as exc:
             problems.append(str(exc))
             continue
-        if label["id"] != sid:
-            problems.append(f"{lp}: field 'id' is {label['id']!r}, but the file is named {sid}")
-        if label["id"] in seen:
-            problems.append(f"{lp}: id {label['id']!r} also used by {seen[label['id']]}")
-        seen.setdefault(label["id"], str(lp))
+        problems.extend(_label_problems(lp, sid, label, manifest, seen))
+        problems.extend(_sample_file_problems(out, lp, label, manifest, check_files))
+    problems.extend(_unlabelled_file_problems(out, set(ids)))
+    if manifest is not None and len(ids) != manifest["num_samples"]:
+        problems.append(f"{out}: {len(ids)} labels, the manifest's num_samples is {manifest['num_samples']} "
+                        "(an unfinished run? resume it)")
+    return problems
+
+
+def _label_problems(lp: Path, sid: str, label: dict[str, Any], manifest: dict[str, Any] | None,
+                    seen: dict[str, str]) -> list[str]:
+    """A parsed label's own problems: id vs file name, repeated id (``seen`` records it), camera, manifest."""
+    from datagen.core.cameras import CameraModelError, from_dict
+
+    problems: list[str] = []
+    if label["id"] != sid:
+        problems.append(f"{lp}: field 'id' is {label['id']!r}, but the file is named {sid}")
+    if label["id"] in seen:
+        problems.append(f"{lp}: id {label['id']!r} also used by {seen[label['id']]}")
+    seen.setdefault(label["id"], str(lp))
+    try:
+        from_dict(label["camera"])
+    except CameraModelError as exc:
+        problems.append(f"{lp}: field 'camera': {exc}")
+    if manifest is not None:
+        if label["joint_names"] != manifest["joint_names"]:
+            problems.append(f"{lp}: field 'joint_names' differs from the manifest's")
+        if label["camera"]["model"] not in manifest["camera_models"]:
+            problems.append(f"{lp}: field 'camera.model' {label['camera']['model']!r} is not in the "
+                            f"manifest's camera_models {manifest['camera_models']}")
+    return problems
+
+
+def _sample_file_problems(out: Path, lp: Path, label: dict[str, Any], manifest: dict[str, Any] | None,
+                          check_files: bool) -> list[str]:
+    """Problems of the image, depth and mask files a label names (existence; with ``check_files`` content)."""
+    problems: list[str] = []
+    shape = (label["height"], label["width"])
+    for key in ("image", "depth", "mask"):
+        fp = relative_to_root(out, label[key])
+        if not fp.is_file():
+            problems.append(f"{lp}: field {key!r}: {fp} does not exist")
+            continue
+        if not check_files:
+            continue
         try:
-            from_dict(label["camera"])
-        except CameraModelError as exc:
-            problems.append(f"{lp}: field 'camera': {exc}")
-        if manifest is not None:
-            if label["joint_names"] != manifest["joint_names"]:
-                problems.append(f"{lp}: field 'joint_names' differs from the manifest's")
-            if label["camera"]["model"] not in manifest["camera_models"]:
-                problems.append(f"{lp}: field 'camera.model' {label['camera']['model']!r} is not in the "
-                                f"manifest's camera_models {manifest['camera_models']}")
-        shape = (label["height"], label["width"])
-        for key in ("image", "depth", "mask"):
-            fp = relative_to_root(out, label[key])
-            if not fp.is_file():
-                problems.append(f"{lp}: field {key!r}: {fp} does not exist")
-                continue
-            if not check_files:
-                continue
-            try:
-                if key == "image":
-                    a = read_image(fp)
-                elif key == "depth":
-                    a = read_depth(fp)
-                    if not np.all(np.isfinite(a)):
-                        problems.append(f"{fp}: depth holds NaN or infinite values")
-                else:
-                    a = read_mask(fp)
-                    if manifest is not None and int(a.max(initial=0)) > len(manifest["part_names"]):
-                        problems.append(f"{fp}: mask value {int(a.max())} > 1 + last part id "
-                                        f"({len(manifest['part_names'])} parts)")
-            except DatasetError as exc:
-                problems.append(str(exc))
-                continue
-            if a.shape[:2] != shape:
-                problems.append(f"{fp}: is {a.shape[1]}x{a.shape[0]}, the label says {shape[1]}x{shape[0]}")
-    done = set(ids)
+            if key == "image":
+                a = read_image(fp)
+            elif key == "depth":
+                a = read_depth(fp)
+                if not np.all(np.isfinite(a)):
+                    problems.append(f"{fp}: depth holds NaN or infinite values")
+            else:
+                a = read_mask(fp)
+                if manifest is not None and int(a.max(initial=0)) > len(manifest["part_names"]):
+                    problems.append(f"{fp}: mask value {int(a.max())} > 1 + last part id "
+                                    f"({len(manifest['part_names'])} parts)")
+        except DatasetError as exc:
+            problems.append(str(exc))
+            continue
+        if a.shape[:2] != shape:
+            problems.append(f"{fp}: is {a.shape[1]}x{a.shape[0]}, the label says {shape[1]}x{shape[0]}")
+    return problems
+
+
+def _unlabelled_file_problems(out: Path, done: set[str]) -> list[str]:
+    """One problem per sample file (image, depth, mask, ...) whose id has no label in ``done``."""
+    problems: list[str] = []
     for key, (folder, ext) in SAMPLE_FILES.items():
         if key == "label" or not (out / folder).is_dir():
             continue
         for p in sorted((out / folder).iterdir()):
             if p.suffix == ext and not is_temp_file(p) and p.stem.removesuffix("_ray") not in done:
                 problems.append(f"{p}: sample file without a label (an interrupted sample; resume rewrites it)")
-    if manifest is not None and len(ids) != manifest["num_samples"]:
-        problems.append(f"{out}: {len(ids)} labels, the manifest's num_samples is {manifest['num_samples']} "
-                        "(an unfinished run? resume it)")
     return problems
+
 
 __all__ = [
     "existing_ids",

@@ -102,10 +102,6 @@ def _stack(parts: list[Array], axis: int = -1) -> Array:
     return np.stack(parts, axis=axis)
 
 
-def _where(cond: Array, a: Array, b: Array) -> Array:
-    return torch.where(cond, a, b) if _is_torch(cond) else np.where(cond, a, b)
-
-
 def _as_points(points: Array, ncols: int, what: str) -> Array:
     if not _is_torch(points):
         points = np.asarray(points, dtype=np.float64)

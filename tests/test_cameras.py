@@ -240,6 +240,7 @@ def test_kalibr_tum_vi_reads_the_file_values() -> None:
                       0.00020293673591811182)
     assert (cam0.width, cam0.height) == (512, 512)
     assert 180.0 < cam0.fov_deg <= 220.0
+    assert cam0.fov_deg == 219.99999978  # golden, bit for bit: the monotonic-range grid search must not drift
     cam1 = read_kalibr(TUM_VI, "cam1")
     assert cam1.fx == 190.44236969414825
     with pytest.raises(CalibrationError, match=r"no camera 'cam7'.*\['cam0', 'cam1'\]"):

@@ -27,7 +27,16 @@ from typing import Any
 
 import numpy as np
 
-from datagen.core.cameras import MAX_FISHEYE_FOV_DEG, CameraModel, CameraModelError, KannalaBrandt, Pinhole
+from datagen.core.cameras import (
+    MAX_FISHEYE_FOV_DEG,
+    CameraModel,
+    CameraModelError,
+    KannalaBrandt,
+    Pinhole,
+    kannala_brandt_theta,
+    max_corner_radius,
+    monotonic_limit,
+)
 from datagen.core.files import load_json
 
 __all__ = ["CalibrationError", "kalibr_cameras", "load_calibration", "read_kalibr", "read_opencv_fisheye"]
@@ -94,16 +103,8 @@ def _matrix(value: Any, shape: tuple[int, ...], path: Path, name: str) -> np.nda
 def _image_fov_deg(fx: float, fy: float, cx: float, cy: float, k: tuple[float, ...], width: int,
                    height: int) -> float:
     """Field of view covered by the image corners, within the lens's monotonic range."""
-    from datagen.core.cameras import kannala_brandt_theta
-
-    k1, k2, k3, k4 = k
-    theta = np.linspace(0.0, math.radians(MAX_FISHEYE_FOV_DEG) / 2, 20001)
-    deriv = 1 + 3 * k1 * theta**2 + 5 * k2 * theta**4 + 7 * k3 * theta**6 + 9 * k4 * theta**8
-    bad = np.flatnonzero(deriv <= 0)
-    theta_mono = theta[bad[0] - 1] if bad.size else theta[-1]
-    td_mono = theta_mono * (1 + k1 * theta_mono**2 + k2 * theta_mono**4 + k3 * theta_mono**6 + k4 * theta_mono**8)
-    corners = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [-0.5, height - 0.5], [width - 0.5, height - 0.5]])
-    td = np.hypot((corners[:, 0] - cx) / fx, (corners[:, 1] - cy) / fy).max()
+    theta_mono, td_mono = monotonic_limit(k, math.radians(MAX_FISHEYE_FOV_DEG) / 2)
+    td = max_corner_radius(fx, fy, cx, cy, width, height)
     if td >= td_mono:
         return float(math.degrees(2 * theta_mono) * (1 - 1e-9))
     return float(math.degrees(2 * float(kannala_brandt_theta(np.array(td), *k))))

@@ -127,6 +127,43 @@ def _dtheta_d(theta: Array, k1: Any, k2: Any, k3: Any, k4: Any) -> Array:
     return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
 
 
+# --------------------------------------------------------------------------- image geometry
+
+
+def image_corners(width: float, height: float) -> np.ndarray:
+    """The four outer corners (4, 2) of a width x height image's pixel area, OpenCV pixels (-0.5 .. W-0.5)."""
+    return np.array([[-0.5, -0.5], [width - 0.5, -0.5], [-0.5, height - 0.5], [width - 0.5, height - 0.5]],
+                    dtype=np.float64)
+
+
+def angle_to_axis(points: np.ndarray) -> np.ndarray:
+    """Angle (radians) between each OpenCV-frame point (N, 3) and the optical axis: atan2(hypot(x, y), z)."""
+    pts = np.asarray(points, dtype=np.float64)
+    return np.arctan2(np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2])
+
+
+def max_corner_radius(fx: float, fy: float, cx: float, cy: float, width: float, height: float) -> float:
+    """Largest normalised radius |((u - cx) / fx, (v - cy) / fy)| over the image corners."""
+    c = image_corners(width, height)
+    return np.hypot((c[:, 0] - cx) / fx, (c[:, 1] - cy) / fy).max()
+
+
+def monotonic_limit(k: tuple[float, ...], theta_cap: float, samples: int = 20001) -> tuple[float, float]:
+    """``(theta, theta_d(theta))`` at the end of the grid range in [0, theta_cap] where theta_d still increases.
+
+    The last of ``samples`` grid angles before theta_d'(theta) first becomes <= 0 (theta_cap when it
+    never does). The polynomials are written out term by term, not in the Horner form of
+    :func:`_polyval_theta_d`, so that calibrated ``fov_deg`` values stay bit-identical.
+    """
+    k1, k2, k3, k4 = k
+    theta = np.linspace(0.0, theta_cap, samples)
+    deriv = 1 + 3 * k1 * theta**2 + 5 * k2 * theta**4 + 7 * k3 * theta**6 + 9 * k4 * theta**8
+    bad = np.flatnonzero(deriv <= 0)
+    theta_mono = theta[bad[0] - 1] if bad.size else theta[-1]
+    td_mono = theta_mono * (1 + k1 * theta_mono**2 + k2 * theta_mono**4 + k3 * theta_mono**6 + k4 * theta_mono**8)
+    return theta_mono, td_mono
+
+
 # --------------------------------------------------------------------------- functional forms
 
 
@@ -289,9 +326,7 @@ class Pinhole(CameraModel):
         self.model = "pinhole"
         self._validate_common()
         if self.fov_deg is None and self.width is not None and self.height is not None:
-            corners = np.array([[-0.5, -0.5], [self.width - 0.5, -0.5], [-0.5, self.height - 0.5],
-                                [self.width - 0.5, self.height - 0.5]])
-            rays = self.unproject(corners)
+            rays = self.unproject(image_corners(self.width, self.height))
             self.fov_deg = float(2.0 * np.degrees(np.arccos(np.clip(rays[:, 2].min(), -1.0, 1.0))))
         if self.fov_deg is not None and not 0.0 < self.fov_deg < 180.0:
             raise CameraModelError(f"pinhole: fov_deg={self.fov_deg!r} must be in (0, 180) degrees")
@@ -311,7 +346,7 @@ class Pinhole(CameraModel):
         pts = np.asarray(points.detach().cpu() if _is_torch(points) else points, dtype=np.float64)
         ok = pts[:, 2] > 0
         if self.fov_deg is not None:
-            theta = np.arctan2(np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2])
+            theta = angle_to_axis(pts)
             ok &= theta <= np.radians(self.fov_deg) / 2 + 1e-12
         return ok
 
@@ -367,8 +402,7 @@ class KannalaBrandt(CameraModel):
     def in_fov(self, points: Array) -> np.ndarray:
         """The angle to the optical axis is at most fov/2."""
         pts = np.asarray(points.detach().cpu() if _is_torch(points) else points, dtype=np.float64)
-        theta = np.arctan2(np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2])
-        return theta <= self.max_theta + 1e-12
+        return angle_to_axis(pts) <= self.max_theta + 1e-12
 
     def theta_d(self, theta: Array) -> Array:
         """The distorted angle theta_d(theta) (radians; the radius in focal units)."""

@@ -41,10 +41,12 @@ from datagen.core.cameras import (
     Equidistant,
     KannalaBrandt,
     Pinhole,
+    angle_to_axis,
     equidistant_focal,
     kannala_brandt_project,
     kannala_brandt_theta,
     kannala_brandt_unproject,
+    max_corner_radius,
 )
 
 #: Map value written for invalid target pixels: far outside any source image.
@@ -124,8 +126,7 @@ class EquidistantRender:
 
     def in_fov(self, points: np.ndarray) -> np.ndarray:
         """Whether points (N, 3) are within fov/2 of the optical axis (Cycles renders them)."""
-        pts = np.asarray(points, dtype=np.float64)
-        return np.arctan2(np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2]) <= self.max_theta + 1e-12
+        return angle_to_axis(points) <= self.max_theta + 1e-12
 
 
 def is_native_equidistant(model: CameraModel, tol: float = 1e-9) -> bool:
@@ -136,11 +137,6 @@ def is_native_equidistant(model: CameraModel, tol: float = 1e-9) -> bool:
     f, c = spec.focal, spec.centre
     return all(abs(a - b) <= tol * max(1.0, abs(b)) for a, b in
                ((model.fx, f), (model.fy, f), (model.cx, c), (model.cy, c)))
-
-
-def _corners(model: CameraModel) -> np.ndarray:
-    W, H = model.width, model.height
-    return np.array([[-0.5, -0.5], [W - 0.5, -0.5], [-0.5, H - 0.5], [W - 0.5, H - 0.5]], dtype=np.float64)
 
 
 def _theta_of_normalised_radius(model: CameraModel, rho: np.ndarray) -> np.ndarray:
@@ -169,8 +165,7 @@ def max_view_angle(model: CameraModel) -> float:
     """
     if model.width is None or model.height is None:
         raise ValueError(f"{model.model}: the camera needs width and height to plan a render")
-    c = _corners(model)
-    rho = np.hypot((c[:, 0] - model.cx) / model.fx, (c[:, 1] - model.cy) / model.fy).max()
+    rho = max_corner_radius(model.fx, model.fy, model.cx, model.cy, model.width, model.height)
     if isinstance(model, KannalaBrandt):
         theta_max = model.max_theta
         if rho >= float(model.theta_d(theta_max)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -175,6 +176,11 @@ def _mirror_part(part: _Part) -> _Part:
     return _Part(mirror_name(part.name), _Shell(verts, faces, part.shell.s), weights, part.materials.copy())
 
 
+_X = np.array([1.0, 0.0, 0.0])
+_Y = np.array([0.0, 1.0, 0.0])
+_Z = np.array([0.0, 0.0, 1.0])
+
+
 def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
     """The skinned rest mesh of ``body``: smooth per-part shells (head, neck, torso, limbs, hands, feet).
 
@@ -189,42 +195,60 @@ def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
     """
     if not detail > 0:
         raise ValueError(f"detail must be positive, got {detail}")
-    H = body.height
-    sh = body.shape
-    lm = body.landmarks
-    J = body.joint
-    spacing = 0.011 * H / detail
+    spacing = 0.011 * body.height / detail
 
     def n(k: int) -> int:
         return max(8, 2 * round(k * detail / 2))
 
-    X = np.array([1.0, 0.0, 0.0])
-    Y = np.array([0.0, 1.0, 0.0])
-    Z = np.array([0.0, 0.0, 1.0])
     parts: list[_Part] = []
+    parts += _head_parts(body, spacing, n)
+    parts.append(_neck_part(body, spacing, n))
+    parts.append(_torso_part(body, spacing, n))
+    parts += _left_arm_parts(body, spacing, n)
+    parts += _left_hand_parts(body, spacing, n)
+    parts += _left_leg_parts(body, spacing, n)
 
-    # ---- head (ellipsoid) + nose
+    # ---- mirror the left limbs
+    left_parts = [p for p in parts if p.name.startswith("left_")]
+    parts += [_mirror_part(p) for p in left_parts]
+    return _assemble(parts)
+
+
+def _head_parts(body: BodyModel, spacing: float, n: Callable[[int], int]) -> list[_Part]:
+    """The head (an ellipsoid) and the nose, all weighted to ``Head``."""
+    H = body.height
+    sh = body.shape
     c_head = np.array([0.0, -sh["head_forward"], H - sh["head_rz"]])
-    head = _loft(c_head, Z, X, np.array([[0.0, sh["head_rx"], sh["head_ry"], 0.0, 0.0]]), n(32), spacing,
+    head = _loft(c_head, _Z, _X, np.array([[0.0, sh["head_rx"], sh["head_ry"], 0.0, 0.0]]), n(32), spacing,
                  sh["head_rz"], sh["head_rz"])
     nose_c = c_head + np.array([0.0, -sh["head_ry"] + 0.3 * sh["nose_r"], -0.12 * sh["head_rz"]])
-    nose = _loft(nose_c, Z, X, np.array([[0.0, sh["nose_r"], 1.4 * sh["nose_r"], 0.0, -0.4 * sh["nose_r"]]]),
+    nose = _loft(nose_c, _Z, _X, np.array([[0.0, sh["nose_r"], 1.4 * sh["nose_r"], 0.0, -0.4 * sh["nose_r"]]]),
                  n(10), spacing, 1.8 * sh["nose_r"], 1.2 * sh["nose_r"])
-    for shell in (head, nose):
-        parts.append(_part("head", shell, {"Head": np.ones(len(shell.vertices))}, "skin"))
+    return [_part("head", shell, {"Head": np.ones(len(shell.vertices))}, "skin") for shell in (head, nose)]
 
-    # ---- neck: from inside the torso to inside the head
+
+def _neck_part(body: BodyModel, spacing: float, n: Callable[[int], int]) -> _Part:
+    """The neck: from inside the torso to inside the head."""
+    H = body.height
+    J = body.joint
     z_s1, z_n1, z_hd = J("Spine1")[2], J("Neck1")[2], J("Head")[2]
-    r = sh["neck_r"]
+    r = body.shape["neck_r"]
     neck_lo, neck_hi = z_s1 - 0.02 * H, z_hd + 0.005 * H
-    neck = _loft(np.array([0.0, 0.0, 0.0]), Z, X,
+    neck = _loft(np.array([0.0, 0.0, 0.0]), _Z, _X,
                  np.array([[neck_lo, 1.05 * r, r, 0.0, 0.0], [neck_hi, 0.95 * r, 0.95 * r, 0.0, -0.2 * r]]),
                  n(20), spacing, 0.5 * r, 0.5 * r)
     w_neck = _chain_weights(neck.s, "Spine1", [(z_s1, "Neck", 0.012 * H), (z_n1, "Neck1", 0.015 * H),
                                                (z_hd, "Head", 0.012 * H)])
-    parts.append(_part("neck", neck, w_neck, "skin"))
+    return _part("neck", neck, w_neck, "skin")
 
-    # ---- torso: superelliptic sections along z
+
+def _torso_part(body: BodyModel, spacing: float, n: Callable[[int], int]) -> _Part:
+    """The torso: superelliptic sections along z, blended into the shoulders and thighs; clothing below the waist."""
+    H = body.height
+    sh = body.shape
+    lm = body.landmarks
+    J = body.joint
+    z_s1 = J("Spine1")[2]
     rows = [
         (lm["crotch"], "crotch", 0.0),
         (J("LeftUpLeg")[2], "hip", 0.004 * H),
@@ -237,7 +261,7 @@ def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
         (lm["torso_top"] + 0.01 * H, "top", 0.003 * H),
     ]
     stations = np.array([[zz, sh[f"torso_{k}_hw"], sh[f"torso_{k}_hd"], 0.0, cy] for zz, k, cy in rows])
-    torso = _loft(np.zeros(3), Z, X, stations, n(40), spacing, 0.03 * H, 0.02 * H, exponent=2.4)
+    torso = _loft(np.zeros(3), _Z, _X, stations, n(40), spacing, 0.03 * H, 0.02 * H, exponent=2.4)
     zt = torso.s
     w_torso = _chain_weights(zt, "Hips", [(J("Hips")[2], "LowerBack", 0.02 * H),
                                           (J("Spine")[2], "Spine", 0.03 * H),
@@ -256,43 +280,59 @@ def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
     torso_part = _part("torso", torso, w_torso, "upper_clothing")
     face_z = np.array([torso.vertices[list(fc), 2].mean() for fc in torso.faces])
     torso_part.materials[face_z < lm["waist"]] = MATERIAL_GROUPS.index("lower_clothing")
-    parts.append(torso_part)
+    return torso_part
 
-    # ---- left arm (along +X), mirrored later
+
+def _left_arm_parts(body: BodyModel, spacing: float, n: Callable[[int], int]) -> list[_Part]:
+    """The left upper arm and forearm (along +X); the right ones are their mirror."""
+    parts: list[_Part] = []
+    H = body.height
+    sh = body.shape
+    J = body.joint
     sh_j, el_j, wr_j = J("LeftArm"), J("LeftForeArm"), J("LeftHand")
-    kn_j = J("LeftHandIndex1")
     l_up = el_j[0] - sh_j[0]
     l_fa = wr_j[0] - el_j[0]
-    l_palm = kn_j[0] - wr_j[0]
-    l_fing = body.tail("LeftHandIndex1")[0] - kn_j[0]
     arm_joints = [(0.0, "LeftArm", 0.03 * H), (l_up, "LeftForeArm", 0.025 * H),
                   (l_up + l_fa, "LeftHand", 0.015 * H)]
     r0, r1, r2 = sh["upper_arm_r_top"], sh["upper_arm_r_mid"], sh["upper_arm_r_elbow"]
-    upper = _loft(sh_j, X, Z, np.array([[0.0, r0, r0, 0.0, 0.0], [0.45 * l_up, r1, 1.05 * r1, 0.0, 0.0],
-                                        [l_up, r2, r2, 0.0, 0.0]]), n(20), spacing, 0.9 * r0, 0.8 * r2)
+    upper = _loft(sh_j, _X, _Z, np.array([[0.0, r0, r0, 0.0, 0.0], [0.45 * l_up, r1, 1.05 * r1, 0.0, 0.0],
+                                          [l_up, r2, r2, 0.0, 0.0]]), n(20), spacing, 0.9 * r0, 0.8 * r2)
     parts.append(_part("left_upper_arm", upper, _chain_weights(upper.s, "LeftShoulder", arm_joints),
                        "upper_clothing"))
     q0, q1, qw, qt = sh["forearm_r_elbow"], sh["forearm_r_mid"], sh["forearm_wrist_hw"], sh["forearm_wrist_ht"]
-    fore = _loft(el_j, X, Z, np.array([[0.0, q0, q0, 0.0, 0.0], [0.3 * l_fa, q1, 1.08 * q1, 0.0, 0.0],
-                                       [l_fa, qt, qw, 0.0, 0.0]]), n(20), spacing, 0.8 * q0, 0.6 * qt)
+    fore = _loft(el_j, _X, _Z, np.array([[0.0, q0, q0, 0.0, 0.0], [0.3 * l_fa, q1, 1.08 * q1, 0.0, 0.0],
+                                         [l_fa, qt, qw, 0.0, 0.0]]), n(20), spacing, 0.8 * q0, 0.6 * qt)
     fore_s = fore.s + l_up
     parts.append(_part("left_forearm", fore, _chain_weights(fore_s, "LeftShoulder", arm_joints), "skin"))
-    # hand: palm, fingers (one mitten block), thumb; s measured from the wrist
+    return parts
+
+
+def _left_hand_parts(body: BodyModel, spacing: float, n: Callable[[int], int]) -> list[_Part]:
+    """The left hand: palm, fingers (one mitten block), thumb; s measured from the wrist."""
+    parts: list[_Part] = []
+    H = body.height
+    sh = body.shape
+    J = body.joint
+    wr_j = J("LeftHand")
+    kn_j = J("LeftHandIndex1")
+    l_palm = kn_j[0] - wr_j[0]
+    l_fing = body.tail("LeftHandIndex1")[0] - kn_j[0]
     hand_joints = [(0.0, "LeftHand", 0.015 * H), (0.45 * l_palm, "LeftFingerBase", 0.2 * l_palm),
                    (l_palm, "LeftHandIndex1", 0.012 * H)]
     ph, pt = sh["palm_hw"], sh["palm_ht"]
-    palm = _loft(wr_j, X, Z, np.array([[0.0, 0.9 * pt, 0.8 * ph, 0.0, 0.0], [0.5 * l_palm, pt, ph, 0.0, 0.0],
-                                       [l_palm, 0.9 * pt, ph, 0.0, 0.0]]), n(16), spacing, 0.012 * H,
+    palm = _loft(wr_j, _X, _Z, np.array([[0.0, 0.9 * pt, 0.8 * ph, 0.0, 0.0], [0.5 * l_palm, pt, ph, 0.0, 0.0],
+                                         [l_palm, 0.9 * pt, ph, 0.0, 0.0]]), n(16), spacing, 0.012 * H,
                  0.01 * H, exponent=2.6)
     fh, ft = sh["fingers_hw"], sh["fingers_ht"]
-    fingers = _loft(kn_j, X, Z, np.array([[-0.005 * H, ft, fh, 0.0, 0.0], [0.6 * l_fing, 0.9 * ft, 0.95 * fh, 0.0, 0.0],
-                                          [l_fing - 0.6 * fh, 0.7 * ft, 0.85 * fh, 0.0, 0.0]]),
+    fingers = _loft(kn_j, _X, _Z, np.array([[-0.005 * H, ft, fh, 0.0, 0.0],
+                                            [0.6 * l_fing, 0.9 * ft, 0.95 * fh, 0.0, 0.0],
+                                            [l_fing - 0.6 * fh, 0.7 * ft, 0.85 * fh, 0.0, 0.0]]),
                     n(16), spacing, 0.4 * ft, 0.6 * fh, exponent=2.4)
     thumb_dir = body.tail("LThumb") - wr_j
     l_thumb = float(np.linalg.norm(thumb_dir))
     tr = sh["thumb_r"]
-    thumb = _loft(wr_j, thumb_dir, Z, np.array([[0.3 * l_thumb, 1.2 * tr, 1.3 * tr, 0.0, 0.0],
-                                                [l_thumb - tr, 0.9 * tr, tr, 0.0, 0.0]]),
+    thumb = _loft(wr_j, thumb_dir, _Z, np.array([[0.3 * l_thumb, 1.2 * tr, 1.3 * tr, 0.0, 0.0],
+                                                 [l_thumb - tr, 0.9 * tr, tr, 0.0, 0.0]]),
                   n(10), spacing, tr, tr)
     hand_parts = [
         (palm, _chain_weights(palm.s, "LeftForeArm", hand_joints)),
@@ -301,23 +341,31 @@ def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
     ]
     for shell, wts in hand_parts:
         parts.append(_part("left_hand", shell, wts, "skin"))
+    return parts
 
-    # ---- left leg (down -Z), mirrored later
+
+def _left_leg_parts(body: BodyModel, spacing: float, n: Callable[[int], int]) -> list[_Part]:
+    """The left thigh, shin (down -Z) and foot; the right ones are their mirror."""
+    parts: list[_Part] = []
+    H = body.height
+    sh = body.shape
+    lm = body.landmarks
+    J = body.joint
     hip_j, knee_j, ank_j = J("LeftUpLeg"), J("LeftLeg"), J("LeftFoot")
     l_th = hip_j[2] - knee_j[2]
     l_sh = knee_j[2] - ank_j[2]
     leg_joints = [(0.0, "LeftUpLeg", 0.03 * H), (l_th, "LeftLeg", 0.025 * H), (l_th + l_sh, "LeftFoot", 0.015 * H)]
-    down = -Z
+    down = -_Z
     t0, t1, t2 = sh["thigh_r_top"], sh["thigh_r_mid"], sh["thigh_r_knee"]
     # side = +X: a = lateral half width, b along (-Z) x X = -Y (front); cw > 0 is forward
-    thigh = _loft(hip_j, down, X, np.array([[-0.02 * H, t0, 0.95 * t0, 0.008 * H, 0.0],
-                                            [0.35 * l_th, t1, t1, 0.003 * H, 0.002 * H],
-                                            [l_th, t2, 1.05 * t2, 0.0, 0.0]]), n(24), spacing, 0.7 * t0, 0.8 * t2)
+    thigh = _loft(hip_j, down, _X, np.array([[-0.02 * H, t0, 0.95 * t0, 0.008 * H, 0.0],
+                                             [0.35 * l_th, t1, t1, 0.003 * H, 0.002 * H],
+                                             [l_th, t2, 1.05 * t2, 0.0, 0.0]]), n(24), spacing, 0.7 * t0, 0.8 * t2)
     parts.append(_part("left_thigh", thigh, _chain_weights(thigh.s, "LHipJoint", leg_joints), "lower_clothing"))
     k0, k1, k2 = sh["shin_r_knee"], sh["shin_r_calf"], sh["shin_r_ankle"]
-    shin = _loft(knee_j, down, X, np.array([[0.0, k0, 1.05 * k0, 0.0, 0.0],
-                                            [0.28 * l_sh, k1, 1.1 * k1, 0.0, -0.006 * H],
-                                            [l_sh, k2, 1.1 * k2, 0.0, 0.0]]), n(24), spacing, 0.8 * k0, k2)
+    shin = _loft(knee_j, down, _X, np.array([[0.0, k0, 1.05 * k0, 0.0, 0.0],
+                                             [0.28 * l_sh, k1, 1.1 * k1, 0.0, -0.006 * H],
+                                             [l_sh, k2, 1.1 * k2, 0.0, 0.0]]), n(24), spacing, 0.8 * k0, k2)
     parts.append(_part("left_shin", shin, _chain_weights(shin.s + l_th, "LHipJoint", leg_joints),
                        "lower_clothing"))
     # foot: along -Y from the heel, sections resting on the floor (centre at half height)
@@ -337,17 +385,16 @@ def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
         fs(toe[1], fw, sh["foot_h_ball"], 0.003 * H),
         fs(toe_tip[1] + cap_toe, 0.85 * fw, sh["foot_h_toe"], 0.002 * H),
     ])
-    foot = _loft(np.array([hip_j[0], y_heel, 0.0]), -Y, X, foot_rows, n(24), spacing, cap_heel, cap_toe,
+    foot = _loft(np.array([hip_j[0], y_heel, 0.0]), -_Y, _X, foot_rows, n(24), spacing, cap_heel, cap_toe,
                  exponent=2.6)
     s_ball = y_heel - toe[1]
     foot_w = _chain_weights(foot.s, "LeftFoot", [(s_ball, "LeftToeBase", 0.012 * H)])
     parts.append(_part("left_foot", foot, foot_w, "shoes"))
+    return parts
 
-    # ---- mirror the left limbs
-    left_parts = [p for p in parts if p.name.startswith("left_")]
-    parts += [_mirror_part(p) for p in left_parts]
 
-    # ---- assemble
+def _assemble(parts: list[_Part]) -> BodyMesh:
+    """One :class:`BodyMesh` from the parts: stacked vertices and faces, weight rows pruned and normalised."""
     verts, faces, pids, mats, wrows = [], [], [], [], []
     offset = 0
     bone_index = {b: i for i, b in enumerate(JOINT_NAMES)}

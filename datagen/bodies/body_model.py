@@ -316,6 +316,31 @@ def make_body_model(height: float = DEFAULT_HEIGHT, rng: np.random.Generator | i
         The :class:`BodyModel`, world frame (metres, Z up, facing -Y, left = +X, T-pose).
     """
     H = _check_height(height)
+    f, seed = _proportion_factors(rng, factors)
+    P, T, z, y_heel = _rest_points(f)
+    joints, tails = _joints_and_tails(P, T, H)
+    connected = tuple(bool(p >= 0 and np.array_equal(joints[i], tails[p])) for i, p in enumerate(PARENTS))
+
+    roll_axes = np.tile((0.0, -1.0, 0.0), (len(JOINT_NAMES), 1))
+    for i, name in enumerate(JOINT_NAMES):
+        if name.endswith(("Foot", "ToeBase", "Thumb")):
+            roll_axes[i] = (0.0, 0.0, 1.0)
+
+    shape = _shape(f, H)
+
+    landmarks = {key: value * H for key, value in z.items()}
+    landmarks["crotch_bottom"] = landmarks["crotch"] - 0.03 * H
+    landmarks["heel_y"] = y_heel * H
+
+    for arr in (joints, tails, roll_axes):
+        arr.setflags(write=False)
+    return BodyModel(height=H, joints=joints, tails=tails, connected=connected, roll_axes=roll_axes,
+                     shape=shape, landmarks=landmarks, factors=f, seed=seed)
+
+
+def _proportion_factors(rng: np.random.Generator | int | None,
+                        factors: Mapping[str, float] | None) -> tuple[dict[str, float], int | None]:
+    """The proportion factors of :func:`make_body_model` (explicit, drawn from ``rng`` or all 1) and the int seed."""
     seed: int | None = None
     if factors is not None:
         f = _resolve_factors(factors)
@@ -328,7 +353,15 @@ def make_body_model(height: float = DEFAULT_HEIGHT, rng: np.random.Generator | i
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy.random.Generator, an int seed or None, got {type(rng).__name__}")
         f = sample_factors(rng)
+    return f, seed
 
+
+def _rest_points(f: dict[str, float]) -> tuple[dict[str, tuple[float, float, float]],
+                                               dict[str, tuple[float, float, float]], dict[str, float], float]:
+    """Left-side and centre joint positions ``P`` and explicit tails ``T`` (fractions of H) for factors ``f``.
+
+    Also returns the trunk heights ``z`` (fractions of H, keyed as :data:`_Z_TRUNK`) and the heel's ``y``.
+    """
     # ---- vertical chain (fractions of H)
     z_hip = _Z_HIP * f["leg"]
     z_ankle = _Z_ANKLE * f["foot"]
@@ -384,7 +417,13 @@ def make_body_model(height: float = DEFAULT_HEIGHT, rng: np.random.Generator | i
     P["LThumb"] = P["LeftHand"]
     c45 = math.sqrt(0.5)
     T["LThumb"] = (x_wrist + thumb * c45, -thumb * c45, z["shoulder"])
+    return P, T, z, y_heel
 
+
+def _joints_and_tails(P: Mapping[str, tuple[float, float, float]], T: Mapping[str, tuple[float, float, float]],
+                      H: float) -> tuple[np.ndarray, np.ndarray]:
+    """Joint and tail positions (metres) of every joint: the right side mirrors the left; a tail is explicit
+    (``T``) or the single child's joint."""
     names = JOINT_NAMES
     joints = np.zeros((len(names), 3))
     tails = np.zeros((len(names), 3))
@@ -407,14 +446,11 @@ def make_body_model(height: float = DEFAULT_HEIGHT, rng: np.random.Generator | i
             if len(kids) != 1:
                 raise AssertionError(f"{name}: needs an explicit tail")  # pragma: no cover - table error
             tails[i] = joints[kids[0]]
-    connected = tuple(bool(p >= 0 and np.array_equal(joints[i], tails[p])) for i, p in enumerate(PARENTS))
+    return joints, tails
 
-    roll_axes = np.tile((0.0, -1.0, 0.0), (len(names), 1))
-    for i, name in enumerate(names):
-        if name.endswith(("Foot", "ToeBase", "Thumb")):
-            roll_axes[i] = (0.0, 0.0, 1.0)
 
-    # ---- shape (metres)
+def _shape(f: dict[str, float], H: float) -> dict[str, float]:
+    """The shape parameters (metres): :data:`_SHAPE_DEFAULTS` scaled by the head, girth, foot and hand factors."""
     shape: dict[str, float] = {}
     for key, value in _SHAPE_DEFAULTS.items():
         if key.startswith("head_") or key == "nose_r":
@@ -433,12 +469,4 @@ def make_body_model(height: float = DEFAULT_HEIGHT, rng: np.random.Generator | i
     # hands and feet scale with their length factor too (a longer hand is a wider hand)
     for key in ("palm_hw", "palm_ht", "fingers_hw", "fingers_ht", "thumb_r"):
         shape[key] *= f["hand"]
-
-    landmarks = {key: value * H for key, value in z.items()}
-    landmarks["crotch_bottom"] = landmarks["crotch"] - 0.03 * H
-    landmarks["heel_y"] = y_heel * H
-
-    for arr in (joints, tails, roll_axes):
-        arr.setflags(write=False)
-    return BodyModel(height=H, joints=joints, tails=tails, connected=connected, roll_axes=roll_axes,
-                     shape=shape, landmarks=landmarks, factors=f, seed=seed)
+    return shape

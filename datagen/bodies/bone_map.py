@@ -193,6 +193,30 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
     the canonical tree, a bad root, canonical joints neither realised nor listed
     in ``"unrealised"``, and malformed entries.
     """
+    path = _bone_map_path(name_or_path)
+    data, errors = _read_bone_map_json(path)
+    bones, bones_raw = _parse_bones(data.get("bones"), errors)
+    mapped = {b: s for b, s in bones.items() if s is not None}
+    _check_segments(mapped, errors)
+    joints = _parse_joints(data.get("joints", {}), errors)
+    root = data.get("root")
+    _check_root(root, bones_raw, bones, errors)
+    rest_pose = data.get("rest_pose")
+    if rest_pose is not None and (not isinstance(rest_pose, str) or Path(rest_pose).is_absolute()
+                                  or ".." in Path(rest_pose).parts):
+        errors.append(f"'rest_pose' must be null or a path relative to the data directory, got {rest_pose!r}")
+    unrealised_raw = _parse_unrealised(data.get("unrealised", []), mapped, joints, errors)
+    if errors:
+        raise BoneMapError(f"{path}: invalid bone map:\n  - " + "\n  - ".join(errors))
+    return BoneMap(
+        name=str(data.get("name") or path.stem), path=path, bones=bones, root=root, rest_pose=rest_pose,
+        unrealised=tuple(unrealised_raw), joints=joints, body=data.get("body"), rig=data.get("rig"),
+        description=str(data.get("description", "")),
+    )
+
+
+def _bone_map_path(name_or_path: str | Path) -> Path:
+    """The file of a bone map given by built-in name or path; :class:`BoneMapError` if there is none."""
     p = Path(name_or_path)
     if p.suffix == ".json" or p.is_file() or len(p.parts) > 1:
         path = p.expanduser()
@@ -202,6 +226,11 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
             raise BoneMapError(f"unknown bone map {str(name_or_path)!r}: built-in ones are {list_bone_maps()}")
     if not path.is_file():
         raise BoneMapError(f"bone map file {path} not found")
+    return path
+
+
+def _read_bone_map_json(path: Path) -> tuple[dict[str, Any], list[str]]:
+    """The bone-map file's JSON object and the errors found so far (duplicate keys, ``kind``, unknown keys)."""
     dups: list[str] = []
 
     def fail(kind: str, _path: Path, exc: Exception) -> None:
@@ -219,11 +248,15 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
     unknown_keys = sorted(set(data) - _BONE_MAP_KEYS)
     if unknown_keys:
         errors.append(f"unknown keys {unknown_keys} (allowed: {sorted(_BONE_MAP_KEYS)})")
+    return data, errors
 
+
+def _parse_bones(bones_raw: Any, errors: list[str]) -> tuple[dict[str, Segment | None], dict[str, Any]]:
+    """The ``"bones"`` entry as bone -> :class:`Segment` (``None`` for follow_parent), and the raw object;
+    problems are appended to ``errors``."""
     canonical = mocap.canonical_joints()
     canon_set = set(canonical)
     ancestors = _canonical_ancestors()
-    bones_raw = data.get("bones")
     bones: dict[str, Segment | None] = {}
     unknown_joints: list[str] = []
     if not isinstance(bones_raw, dict) or not bones_raw:
@@ -249,8 +282,11 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
         bones[bone] = seg
     if unknown_joints:
         errors.append(f"unknown canonical joint names: {unknown_joints} (canonical: {canonical})")
+    return bones, bones_raw
 
-    mapped = {b: s for b, s in bones.items() if s is not None}
+
+def _check_segments(mapped: dict[str, Segment], errors: list[str]) -> None:
+    """Append to ``errors`` the segments and the canonical joints that more than one bone realises."""
     by_segment: dict[tuple[str, str], list[str]] = {}
     by_tail: dict[str, list[str]] = {}
     for b, s in mapped.items():
@@ -263,8 +299,11 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
     if dup_tail:
         errors.append(f"canonical joints pointed to by more than one bone: {dup_tail}")
 
+
+def _parse_joints(joints_raw: Any, errors: list[str]) -> dict[str, tuple[JointTerm, ...]]:
+    """The explicit ``"joints"`` entry as joint -> terms with equal weights; problems are appended to ``errors``."""
+    canon_set = set(mocap.canonical_joints())
     joints: dict[str, tuple[JointTerm, ...]] = {}
-    joints_raw = data.get("joints", {})
     if not isinstance(joints_raw, dict):
         errors.append("'joints' must be an object {canonical joint: {\"head\" | \"tail\": bone} | {\"mean\": [...]}}")
         joints_raw = {}
@@ -286,8 +325,11 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
             terms.append((0.0, end, bone))
         else:
             joints[joint] = tuple((1.0 / len(terms), end, bone) for _, end, bone in terms)
+    return joints
 
-    root = data.get("root")
+
+def _check_root(root: Any, bones_raw: dict[str, Any], bones: dict[str, Segment | None], errors: list[str]) -> None:
+    """Append to ``errors`` what is wrong with the ``"root"`` bone."""
     if not isinstance(root, str):
         errors.append("'root' must name the bone that receives the root translation")
     elif root not in bones_raw:
@@ -295,12 +337,13 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
     elif root in bones and bones[root] is None:
         errors.append(f"root bone {root!r} must realise a segment, not follow its parent")
 
-    rest_pose = data.get("rest_pose")
-    if rest_pose is not None and (not isinstance(rest_pose, str) or Path(rest_pose).is_absolute()
-                                  or ".." in Path(rest_pose).parts):
-        errors.append(f"'rest_pose' must be null or a path relative to the data directory, got {rest_pose!r}")
 
-    unrealised_raw = data.get("unrealised", [])
+def _parse_unrealised(unrealised_raw: Any, mapped: dict[str, Segment], joints: dict[str, tuple[JointTerm, ...]],
+                      errors: list[str]) -> list[str]:
+    """The ``"unrealised"`` list, checked against the joints the bones and ``"joints"`` realise (problems are
+    appended to ``errors``)."""
+    canonical = mocap.canonical_joints()
+    canon_set = set(canonical)
     if not isinstance(unrealised_raw, list) or not all(isinstance(j, str) for j in unrealised_raw):
         errors.append("'unrealised' must be a list of canonical joint names")
         unrealised_raw = []
@@ -314,13 +357,7 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
         errors.append(f"canonical joints realised by no bone and not listed in 'unrealised': {not_listed}")
     if wrongly_listed:
         errors.append(f"joints listed in 'unrealised' but realised by a bone: {wrongly_listed}")
-    if errors:
-        raise BoneMapError(f"{path}: invalid bone map:\n  - " + "\n  - ".join(errors))
-    return BoneMap(
-        name=str(data.get("name") or path.stem), path=path, bones=bones, root=root, rest_pose=rest_pose,
-        unrealised=tuple(unrealised_raw), joints=joints, body=data.get("body"), rig=data.get("rig"),
-        description=str(data.get("description", "")),
-    )
+    return unrealised_raw
 
 
 def bone_map_name(obj: Any) -> Any:

@@ -36,6 +36,7 @@ Method (``retarget``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -330,22 +331,8 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     if motion.num_frames < 2:
         raise RetargetError(f"{motion.source or 'motion'}: {motion.num_frames} frame(s); retargeting needs at least 2")
     check_bone_map(bone_map, rig)
-    if mapping is None:
-        mapping = detect_mapping(motion)
-    elif isinstance(mapping, str):
-        mapping = load_mapping(mapping)
-    try:
-        cnames, C = mapping.apply(motion)
-        _, C0 = mapping.apply(motion.rest_pose())
-    except MocapError as exc:
-        raise RetargetError(str(exc)) from None
-    C0 = C0[0]
-    missing = sorted({j for pair in bone_map.mapped.values() for j in pair} - set(cnames))
-    if missing:
-        raise RetargetError(f"source mapping {mapping.name!r} lacks canonical joints {missing}")
+    mapping, cnames, C, C0 = _source_canonical(motion, bone_map, mapping)
     ci = {n: i for i, n in enumerate(cnames)}
-    G = motion.global_rotations()
-    F, B = motion.num_frames, len(rig.bone_names)
 
     # rest of the rig in the world, canonical joints on it
     T0 = rig.world_rest_rotations
@@ -359,6 +346,67 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
     T0a = Yinv @ T0
     h0a, t0a = h0 @ Yinv.T, t0 @ Yinv.T
 
+    W, mapped = _transfer_rotations(motion, rig, bone_map, mapping, C, C0, ci, tnames, tC0, Yinv, T0a, h0a, t0a)
+
+    def forward_kinematics() -> tuple[np.ndarray, np.ndarray]:
+        """:func:`_forward_kinematics` of the current ``W``."""
+        return _forward_kinematics(W, rig, mapped, T0a, h0a, t0a)
+
+    heads, tails = forward_kinematics()
+    heads, tails = _align_chains(W, rig, bone_map, C, ci, tnames, heads, tails, forward_kinematics)
+
+    _, rel = bone_map.positions(rig.bone_names, heads, tails)
+    root = rig.index(bone_map.root)
+    subtree = _root_subtree(rig, bone_map, root)
+    root_world = ratio * C[:, ci["pelvis"]] - rel[:, tnames.index("pelvis")]
+    placed = rel - rel[:, [tnames.index("pelvis")]] + ratio * C[:, [ci["pelvis"]]]  # rig joints, world
+    root_world[:, :2] += _contact_offset(C, cnames, placed, tnames, ratio, motion.fps)
+    # the root bone's subtree moves with the root translation; bones above it (e.g. a floor-level
+    # "Root" bone) keep their rest head, as in Blender where only the root bone gets location keys
+    arm_root = root
+    while rig.parents[arm_root] >= 0:
+        arm_root = int(rig.parents[arm_root])
+    shift = np.where(subtree[None, :, None], root_world[:, None], h0[arm_root])
+    heads += shift
+    tails += shift
+    if _pin_feet(W, heads, tails, rig, bone_map, C, cnames, ratio, motion.fps):
+        heads, tails = forward_kinematics()
+        heads += shift
+        tails += shift
+
+    L, root_loc = _pose_bone_rotations(rig, W, heads, root)
+    return Retargeted(rig=rig, bone_map=bone_map, fps=motion.fps, local_rotations=L, root_location=root_loc,
+                      world_rotations=W, world_heads=heads, world_tails=tails, scale_ratio=float(ratio),
+                      source_canonical=C, canonical_names=cnames)
+
+
+def _source_canonical(motion: Motion, bone_map: BoneMap, mapping: SourceMapping | str | None,
+                      ) -> tuple[SourceMapping, list[str], np.ndarray, np.ndarray]:
+    """The source mapping (detected, loaded or given), the canonical joint names, their positions ``C``
+    (F, K, 3) in ``motion`` and ``C0`` (K, 3) in its rest pose; RetargetError if the map needs joints it lacks."""
+    if mapping is None:
+        mapping = detect_mapping(motion)
+    elif isinstance(mapping, str):
+        mapping = load_mapping(mapping)
+    try:
+        cnames, C = mapping.apply(motion)
+        _, C0 = mapping.apply(motion.rest_pose())
+    except MocapError as exc:
+        raise RetargetError(str(exc)) from None
+    C0 = C0[0]
+    missing = sorted({j for pair in bone_map.mapped.values() for j in pair} - set(cnames))
+    if missing:
+        raise RetargetError(f"source mapping {mapping.name!r} lacks canonical joints {missing}")
+    return mapping, cnames, C, C0
+
+
+def _transfer_rotations(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceMapping, C: np.ndarray,
+                        C0: np.ndarray, ci: dict[str, int], tnames: list[str], tC0: np.ndarray, Yinv: np.ndarray,
+                        T0a: np.ndarray, h0a: np.ndarray, t0a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Method step 3: world frames ``W`` (F, B, 3, 3) of the mapped bones (and of an unmapped armature root,
+    which stays at rest), and which bones are mapped; the other bones' frames are left to FK."""
+    G = motion.global_rotations()
+    F, B = motion.num_frames, len(rig.bone_names)
     W = np.zeros((F, B, 3, 3))
     mapped = np.zeros(B, dtype=bool)
     for b, name in enumerate(rig.bone_names):
@@ -386,21 +434,30 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
         S = np.broadcast_to(np.eye(3), (F, 3, 3)).copy()
         S[ok] = rotation_between(current[ok], d[ok])
         W[:, b] = S @ G[:, j] @ Rb.T @ T0a[b]
+    return W, mapped
 
-    def forward_kinematics() -> tuple[np.ndarray, np.ndarray]:
-        """Fill in unmapped bones (rest relative to the parent); bone ends with the root head at 0."""
-        heads = np.zeros((F, B, 3))
-        for b in range(B):
-            p = rig.parents[b]
-            if p < 0:
-                continue
-            if not mapped[b]:
-                W[:, b] = W[:, p] @ (T0a[p].T @ T0a[b])
-            heads[:, b] = heads[:, p] + np.einsum("fij,j->fi", W[:, p], T0a[p].T @ (h0a[b] - h0a[p]))
-        tails = heads + np.einsum("fbij,bj->fbi", W, np.einsum("bji,bj->bi", T0a, t0a - h0a))
-        return heads, tails
 
-    heads, tails = forward_kinematics()
+def _forward_kinematics(W: np.ndarray, rig: TargetRig, mapped: np.ndarray, T0a: np.ndarray, h0a: np.ndarray,
+                        t0a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fill in unmapped bones (rest relative to the parent); bone ends with the root head at 0."""
+    F, B = W.shape[:2]
+    heads = np.zeros((F, B, 3))
+    for b in range(B):
+        p = rig.parents[b]
+        if p < 0:
+            continue
+        if not mapped[b]:
+            W[:, b] = W[:, p] @ (T0a[p].T @ T0a[b])
+        heads[:, b] = heads[:, p] + np.einsum("fij,j->fi", W[:, p], T0a[p].T @ (h0a[b] - h0a[p]))
+    tails = heads + np.einsum("fbij,bj->fbi", W, np.einsum("bji,bj->bi", T0a, t0a - h0a))
+    return heads, tails
+
+
+def _align_chains(W: np.ndarray, rig: TargetRig, bone_map: BoneMap, C: np.ndarray, ci: dict[str, int],
+                  tnames: list[str], heads: np.ndarray, tails: np.ndarray,
+                  forward_kinematics: Callable[[], tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Turn each of :data:`CHAINS` (``W`` in place) to point where the source's does; the new bone ends."""
+    F = W.shape[0]
     for start, end in CHAINS:
         path = _canonical_path(start, end)
         members = [b for b, n in enumerate(rig.bone_names) if n in bone_map.mapped
@@ -416,31 +473,25 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
         for b in members:
             W[:, b] = Q @ W[:, b]
         heads, tails = forward_kinematics()
+    return heads, tails
 
-    _, rel = bone_map.positions(rig.bone_names, heads, tails)
-    root = rig.index(bone_map.root)
+
+def _root_subtree(rig: TargetRig, bone_map: BoneMap, root: int) -> np.ndarray:
+    """Which bones are in the root bone's subtree; RetargetError unless the pelvis bones are."""
+    B = len(rig.bone_names)
     subtree = np.zeros(B, dtype=bool)
     for b in range(B):
         subtree[b] = b == root or (rig.parents[b] >= 0 and subtree[rig.parents[b]])
     pelvis_bones = {bone for _, _, bone in bone_map.terms["pelvis"]}
     if not all(subtree[rig.index(bone)] for bone in pelvis_bones):
         raise RetargetError(f"bone map {bone_map.name!r}: the pelvis is not below the root bone {bone_map.root!r}")
-    root_world = ratio * C[:, ci["pelvis"]] - rel[:, tnames.index("pelvis")]
-    placed = rel - rel[:, [tnames.index("pelvis")]] + ratio * C[:, [ci["pelvis"]]]  # rig joints, world
-    root_world[:, :2] += _contact_offset(C, cnames, placed, tnames, ratio, motion.fps)
-    # the root bone's subtree moves with the root translation; bones above it (e.g. a floor-level
-    # "Root" bone) keep their rest head, as in Blender where only the root bone gets location keys
-    arm_root = root
-    while rig.parents[arm_root] >= 0:
-        arm_root = int(rig.parents[arm_root])
-    shift = np.where(subtree[None, :, None], root_world[:, None], h0[arm_root])
-    heads += shift
-    tails += shift
-    if _pin_feet(W, heads, tails, rig, bone_map, C, cnames, ratio, motion.fps):
-        heads, tails = forward_kinematics()
-        heads += shift
-        tails += shift
+    return subtree
 
+
+def _pose_bone_rotations(rig: TargetRig, W: np.ndarray, heads: np.ndarray, root: int) -> tuple[np.ndarray, np.ndarray]:
+    """Method step 5: Blender pose-bone rotations (``matrix_basis``) of world frames ``W`` and the root bone's
+    ``location`` that puts its head at ``heads[:, root]``."""
+    B = len(rig.bone_names)
     # Blender pose-bone rotations: L_b = B_b^T B_p P_p^T P_b (armature space P = R_obj^T W)
     Robj = rig.object_matrix[:3, :3]
     P = np.einsum("ij,fbjk->fbik", Robj.T, W)
@@ -461,6 +512,4 @@ def retarget(motion: Motion, rig: TargetRig, bone_map: BoneMap, mapping: SourceM
         parent_arm = (heads[:, p] - rig.object_matrix[:3, 3]) @ Robj
         d = np.einsum("ij,fkj,fk->fi", Br[p], P[:, p], head_arm - parent_arm)
         root_loc = (d - (rig.heads[root] - rig.heads[p])) @ Br[root]
-    return Retargeted(rig=rig, bone_map=bone_map, fps=motion.fps, local_rotations=L, root_location=root_loc,
-                      world_rotations=W, world_heads=heads, world_tails=tails, scale_ratio=float(ratio),
-                      source_canonical=C, canonical_names=cnames)
+    return L, root_loc

@@ -49,7 +49,7 @@ from datagen.blender.context import edit_mode
 from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import BodyAssetError, asset_path
 from datagen.bodies.bone_map import BODY_PROP, BONE_MAP_DIR, BONE_MAP_PROP, BoneMap, load_bone_map
-from datagen.bodies.gltf import QUATERNIUS_FILE, read_gltf_skeleton
+from datagen.bodies.gltf import QUATERNIUS_FILE, GltfSkeleton, read_gltf_skeleton
 
 #: Bone maps of the asset bodies.
 MAKEHUMAN_BONE_MAP = "makehuman_cmu_mb"
@@ -429,6 +429,33 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
     meshes_before = set(bpy.data.meshes)
     collections_before = set(bpy.data.collections)
 
+    new, arm_obj, meshes = _import_quaternius(path, skeleton.joint_names)
+    # No animation, bind pose = rest.
+    _clear_animation(arm_obj, meshes)
+    ends = _normalise_quaternius(arm_obj, meshes, skeleton, bone_map)
+    _delete_importer_extras(new, {arm_obj, *meshes}, meshes, coll, actions_before, meshes_before,
+                            collections_before)
+    # Names, real bone tails, weights.
+    arm_obj.name = name
+    name = arm_obj.name
+    arm_obj.data.name = name
+    for m in meshes:
+        base = m.name.rsplit(".", 1)[0] if m.name[-4:-3] == "." and m.name[-3:].isdigit() else m.name
+        m.name = f"{name}_{base}"
+        m.data.name = m.name
+    _set_bone_tails(arm_obj, bone_map, ends)
+    for m in meshes:
+        _normalise_weights(m, skeleton.joint_names)
+    _tag(arm_obj, meshes, [QUATERNIUS_FILE])
+    arm_obj[BODY_PROP] = "quaternius"
+    arm_obj[BONE_MAP_PROP] = QUATERNIUS_BONE_MAP
+    return arm_obj
+
+
+def _import_quaternius(path: Path, joint_names: Sequence[str],
+                       ) -> tuple[list[bpy.types.Object], bpy.types.Object, list[bpy.types.Object]]:
+    """Import the glTF file: every new object, the one armature and the meshes it deforms (BodyAssetError
+    unless there is one armature with all ``joint_names`` and at least one such mesh)."""
     new = _import_gltf(path)
     arms = [o for o in new if o.type == "ARMATURE"]
     if len(arms) != 1:
@@ -438,11 +465,14 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
               and any(m.type == "ARMATURE" and m.object == arm_obj for m in o.modifiers)]
     if not meshes:
         raise BodyAssetError(f"{path}: no mesh is deformed by the armature {arm_obj.name!r}")
-    missing = [b for b in skeleton.joint_names if b not in arm_obj.data.bones]
+    missing = [b for b in joint_names if b not in arm_obj.data.bones]
     if missing:
         raise BodyAssetError(f"{path}: the imported armature lacks the joints {missing}")
+    return new, arm_obj, meshes
 
-    # No animation, bind pose = rest.
+
+def _clear_animation(arm_obj: bpy.types.Object, meshes: Sequence[bpy.types.Object]) -> None:
+    """Remove the objects' (and shape keys') animation data and reset the pose to the rest pose."""
     for o in [arm_obj, *meshes]:
         o.animation_data_clear()
         if o.type == "MESH" and o.data.shape_keys is not None:
@@ -450,6 +480,11 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
     clear_pose(arm_obj)
     bpy.context.view_layer.update()
 
+
+def _normalise_quaternius(arm_obj: bpy.types.Object, meshes: Sequence[bpy.types.Object], skeleton: GltfSkeleton,
+                          bone_map: BoneMap) -> dict[str, Vector]:
+    """Bake the normalisation (face -Y, pelvis over the origin, feet on the floor) and every object transform
+    into the mesh and armature data, parent the meshes to the armature; the end sites, armature space."""
     # The normalisation N (world -> PoseSynth world): face -Y, pelvis over the origin, feet on the floor.
     feet = [bone_map.bone_with_head(j) for j in ("l_ankle", "r_ankle")]
     toes = [skeleton.end_sites[f] - skeleton.positions[f] for f in feet if f in skeleton.end_sites]
@@ -479,9 +514,14 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
         m.parent_type = "OBJECT"
         m.matrix_parent_inverse = Matrix.Identity(4)
         m.matrix_basis = Matrix.Identity(4)
+    return ends
 
-    # Delete what else the importer made (scene root, end-site empties, bone shapes), its actions and collections.
-    keep = {arm_obj, *meshes}
+
+def _delete_importer_extras(new: Sequence[bpy.types.Object], keep: set[bpy.types.Object],
+                            meshes: Sequence[bpy.types.Object], coll: bpy.types.Collection,
+                            actions_before: set[Any], meshes_before: set[Any], collections_before: set[Any]) -> None:
+    """Delete what else the importer made (scene root, end-site empties, bone shapes), its actions and
+    collections; link the kept objects into ``coll``."""
     for o in new:
         if o not in keep:
             bpy.data.objects.remove(o, do_unlink=True)
@@ -497,14 +537,9 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
         if not c.objects and not c.children:
             bpy.data.collections.remove(c)
 
-    # Names, real bone tails, weights.
-    arm_obj.name = name
-    name = arm_obj.name
-    arm_obj.data.name = name
-    for m in meshes:
-        base = m.name.rsplit(".", 1)[0] if m.name[-4:-3] == "." and m.name[-3:].isdigit() else m.name
-        m.name = f"{name}_{base}"
-        m.data.name = m.name
+
+def _set_bone_tails(arm_obj: bpy.types.Object, bone_map: BoneMap, ends: Mapping[str, Vector]) -> None:
+    """Give the importer's tiny bones real tails (:func:`_tail_targets`, else along the bone), rolls kept."""
     with edit_mode(arm_obj):
         ebs = arm_obj.data.edit_bones
         targets = _tail_targets(arm_obj.data, bone_map, ends)
@@ -518,12 +553,6 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
             eb.tail = target
             eb.align_roll(z_axis)
             eb.use_connect = False
-    for m in meshes:
-        _normalise_weights(m, skeleton.joint_names)
-    _tag(arm_obj, meshes, [QUATERNIUS_FILE])
-    arm_obj[BODY_PROP] = "quaternius"
-    arm_obj[BONE_MAP_PROP] = QUATERNIUS_BONE_MAP
-    return arm_obj
 
 
 # --------------------------------------------------------------------------- registry

@@ -293,6 +293,74 @@ def _read_npz(npz_path: Path) -> dict[str, np.ndarray]:
         raise ModelFileError(f"corrupt or truncated npz ({type(exc).__name__}: {exc})", npz_path) from None
 
 
+def _view_classifier(meta: Mapping[str, Any], config: SelfOcc3DConfig, cov_type: str, n_comp: np.ndarray,
+                     log_priors: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray,
+                     json_path: Path) -> ViewClassifier:
+    """The view classifier of :func:`load_stage3d`: one Gaussian mixture per view from the stacked arrays."""
+    gmm = meta["gmm"]
+    V = len(n_comp)
+    try:
+        clf = ViewClassifier(config.n_components, cov_type, float(gmm["reg_covar"]), int(gmm["max_iter"]),
+                             float(gmm["tol"]), seed=config.seed)
+        mixtures = []
+        start = 0
+        for v in range(V):
+            k = int(n_comp[v])
+            g = GaussianMixture(config.n_components, cov_type, float(gmm["reg_covar"]), int(gmm["max_iter"]),
+                                float(gmm["tol"]), seed=[config.seed, v])
+            g.n_components_ = k
+            g.weights_ = weights[start:start + k]
+            g.means_ = means[start:start + k]
+            g.covariances_ = covs[start:start + k]
+            if cov_type == "full":
+                g._chol = np.linalg.cholesky(g.covariances_)
+            fit = (meta.get("gmm_fit") or [{}] * V)[v] if len(meta.get("gmm_fit") or []) == V else {}
+            g.n_iter_ = int(fit.get("n_iter", 0))
+            g.converged_ = bool(fit.get("converged", True))
+            g.lower_bound_ = float(fit.get("mean_log_likelihood", float("nan")))
+            mixtures.append(g)
+            start += k
+        clf.mixtures_ = mixtures
+        clf.log_priors_ = log_priors
+    except (KeyError, TypeError, ValueError, np.linalg.LinAlgError) as exc:
+        raise ModelFileError(f"bad view-classifier settings or covariances: {exc}", json_path, "gmm") from None
+    return clf
+
+
+def _cascade(meta: Mapping[str, Any], config: SelfOcc3DConfig, index: np.ndarray, table: np.ndarray,
+            widths: np.ndarray, xm: np.ndarray, ym: np.ndarray, ridge: np.ndarray, npz_path: Path,
+            json_path: Path) -> CascadedTGP:
+    """The cascade of twin GPs of :func:`load_stage3d`; each GP's inputs and outputs are rows of ``table``."""
+    V, M = meta["sizes"]["n_views"], meta["sizes"]["n_tgp"]
+    hyper = meta["tgp_hyperparameters"]
+    unknown = sorted(set(hyper) - set(_TGP_HYPER))
+    if unknown:
+        raise ModelFileError(f"unknown field(s) {unknown}", json_path, "tgp_hyperparameters")
+    try:
+        cascade = CascadedTGP(V, route=meta["route"], **{k: v for k, v in config.tgp.items()})
+    except ValueError as exc:
+        raise ModelFileError(str(exc), json_path, "route") from None
+    models: dict[tuple[int, int], TwinGP] = {}
+    for m in range(M):
+        v, d, ix, iy = (int(x) for x in index[m])
+        try:
+            tgp = TwinGP(**hyper)
+        except (TypeError, ValueError) as exc:
+            raise ModelFileError(str(exc), json_path, "tgp_hyperparameters") from None
+        tgp.X_, tgp.Y_ = table[ix], table[iy]
+        tgp._xx = np.sum(tgp.X_ * tgp.X_, axis=1)
+        tgp.width_x_, tgp.width_y_ = float(widths[m, 0]), float(widths[m, 1])
+        tgp.x_mean_, tgp.y_mean_, tgp.ridge_W_ = xm[m], ym[m], ridge[m]
+        models[(v, d)] = tgp
+    directions = (1, -1) if cascade.route == "shortest" else (1,)
+    missing = [(v, d) for v in range(V) for d in directions if (v, d) not in models]
+    if missing:
+        raise ModelFileError(f"no twin GP for (view, direction) {missing[:4]}... of route {cascade.route!r}",
+                             npz_path, "tgp_index")
+    cascade.models_ = models
+    return cascade
+
+
 def load_stage3d(model_dir: str | Path, verify_hash: bool = True) -> SelfOcc3D:
     """The :class:`SelfOcc3D` saved by :func:`save_stage3d` in ``model_dir``; raises ModelFileError.
 
@@ -358,60 +426,9 @@ def load_stage3d(model_dir: str | Path, verify_hash: bool = True) -> SelfOcc3D:
     model.limits_ = BoneAngleLimits(occ)
     model.model_lengths_ = lengths
 
-    try:
-        clf = ViewClassifier(config.n_components, cov_type, float(gmm["reg_covar"]), int(gmm["max_iter"]),
-                             float(gmm["tol"]), seed=config.seed)
-        mixtures = []
-        start = 0
-        for v in range(V):
-            k = int(n_comp[v])
-            g = GaussianMixture(config.n_components, cov_type, float(gmm["reg_covar"]), int(gmm["max_iter"]),
-                                float(gmm["tol"]), seed=[config.seed, v])
-            g.n_components_ = k
-            g.weights_ = weights[start:start + k]
-            g.means_ = means[start:start + k]
-            g.covariances_ = covs[start:start + k]
-            if cov_type == "full":
-                g._chol = np.linalg.cholesky(g.covariances_)
-            fit = (meta.get("gmm_fit") or [{}] * V)[v] if len(meta.get("gmm_fit") or []) == V else {}
-            g.n_iter_ = int(fit.get("n_iter", 0))
-            g.converged_ = bool(fit.get("converged", True))
-            g.lower_bound_ = float(fit.get("mean_log_likelihood", float("nan")))
-            mixtures.append(g)
-            start += k
-        clf.mixtures_ = mixtures
-        clf.log_priors_ = log_priors
-    except (KeyError, TypeError, ValueError, np.linalg.LinAlgError) as exc:
-        raise ModelFileError(f"bad view-classifier settings or covariances: {exc}", json_path, "gmm") from None
-    model.classifier_ = clf
+    model.classifier_ = _view_classifier(meta, config, cov_type, n_comp, log_priors, weights, means, covs, json_path)
 
-    hyper = meta["tgp_hyperparameters"]
-    unknown = sorted(set(hyper) - set(_TGP_HYPER))
-    if unknown:
-        raise ModelFileError(f"unknown field(s) {unknown}", json_path, "tgp_hyperparameters")
-    try:
-        cascade = CascadedTGP(V, route=meta["route"], **{k: v for k, v in config.tgp.items()})
-    except ValueError as exc:
-        raise ModelFileError(str(exc), json_path, "route") from None
-    models: dict[tuple[int, int], TwinGP] = {}
-    for m in range(M):
-        v, d, ix, iy = (int(x) for x in index[m])
-        try:
-            tgp = TwinGP(**hyper)
-        except (TypeError, ValueError) as exc:
-            raise ModelFileError(str(exc), json_path, "tgp_hyperparameters") from None
-        tgp.X_, tgp.Y_ = table[ix], table[iy]
-        tgp._xx = np.sum(tgp.X_ * tgp.X_, axis=1)
-        tgp.width_x_, tgp.width_y_ = float(widths[m, 0]), float(widths[m, 1])
-        tgp.x_mean_, tgp.y_mean_, tgp.ridge_W_ = xm[m], ym[m], ridge[m]
-        models[(v, d)] = tgp
-    directions = (1, -1) if cascade.route == "shortest" else (1,)
-    missing = [(v, d) for v in range(V) for d in directions if (v, d) not in models]
-    if missing:
-        raise ModelFileError(f"no twin GP for (view, direction) {missing[:4]}... of route {cascade.route!r}",
-                             npz_path, "tgp_index")
-    cascade.models_ = models
-    model.cascade_ = cascade
+    model.cascade_ = _cascade(meta, config, index, table, widths, xm, ym, ridge, npz_path, json_path)
     return model
 
 

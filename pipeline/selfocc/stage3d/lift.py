@@ -49,7 +49,7 @@ Steps, with their functions:
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -425,6 +425,68 @@ class _View:
     current: np.ndarray    # the same after the perspective correction of the last pass
 
 
+def _factorised_lengths(n: np.ndarray, fact: Sequence[_View], bones: np.ndarray, model_lengths_m: np.ndarray,
+                        length_source: str, length_clip: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Step 1 of :func:`lift`: factorised depths ``dz``, normalised bone lengths ``ln`` and the root depth ``Z``."""
+    dz, ln = factorise_depths(n, [v.current for v in fact], [v.rotation for v in fact], bones)
+    Z = root_depth_for_lengths(ln, model_lengths_m)
+    if length_source == "model":
+        ln = model_lengths_m / Z
+    else:
+        ln = np.clip(ln, length_clip[0] * model_lengths_m / Z, length_clip[1] * model_lengths_m / Z)
+    ln = np.maximum(ln, np.linalg.norm(bone_vectors_2d(n, bones), axis=1))
+    return dz, ln, Z
+
+
+def _resolve_signs(n: np.ndarray, ln: np.ndarray, dz: np.ndarray, bones: np.ndarray, view: int, views: list[_View],
+                   take_view: Callable[[np.ndarray], bool] | None, limits: BoneAngleLimits | None, n_views: int,
+                   tol_deg: float) -> tuple[np.ndarray, list[str], ViewAmbiguity]:
+    """Steps 2-3 of :func:`lift`: depth signs from the initial view, else borrowed from the synthetic views in order.
+
+    ``take_view(n)`` appends the next synthetic view to ``views`` (False when there is none); None:
+    use only the views already taken (passes after the first). Returns the signs, each bone's sign
+    source and the initial view's ambiguity.
+    """
+    cand0 = bone_candidates(bone_vectors_2d(n, bones), ln)
+    amb0 = ambiguous_parts(cand0, body_to_view_rotation(view, n_views), limits, tol_deg)
+    signs = np.where(dz >= 0, 1, -1)
+    source = ["factorisation"] * len(bones)
+    for b in np.flatnonzero(~amb0.ambiguous):
+        if amb0.sign[b] != 0:
+            signs[b] = amb0.sign[b]
+        source[b] = "initial"
+    pending = amb0.ambiguous.copy()
+    k = 0
+    while pending.any():
+        if k >= len(views) and (take_view is None or not take_view(n)):
+            break
+        sv = views[k]
+        k += 1
+        cand = bone_candidates(bone_vectors_2d(sv.current, bones), ln)
+        amb = ambiguous_parts(cand, body_to_view_rotation(view + sv.offset, n_views), limits, tol_deg)
+        lent = borrow_signs(pending, cand0, amb, sv.rotation)
+        for b in np.flatnonzero(lent):
+            signs[b] = lent[b]
+            source[b] = f"view{sv.offset:+d}"
+            pending[b] = False
+    return signs, source, amb0
+
+
+def _correct_for_perspective(n_obs: np.ndarray, joints_v: np.ndarray, views: list[_View], Z: float, root: int,
+                             bones: np.ndarray) -> np.ndarray:
+    """Step 4 of :func:`lift`: weak-perspective equivalents of the observations with the depths just found.
+
+    Returns the corrected initial view; updates each synthetic view's ``current``.
+    """
+    rel = joints_v - joints_v[root]
+    n = n_obs * (joints_v[:, 2:3] / Z)
+    for sv in views:
+        depth = Z + (rel @ sv.rotation.T)[:, 2:3]
+        corrected = sv.observed * (depth / Z)
+        sv.current = corrected * scale_view(corrected, n, bones)
+    return n
+
+
 def lift(pixels: np.ndarray, K: np.ndarray, view: int, synthetic_views: Iterable[tuple[int, np.ndarray]],
          bones: np.ndarray, model_lengths_m: np.ndarray, limits: BoneAngleLimits | None = None, *,
          n_views: int = N_VIEWS, root: int = 0, n_factorisation_views: int = 8, tol_deg: float = 30.0,
@@ -480,47 +542,14 @@ def lift(pixels: np.ndarray, K: np.ndarray, view: int, synthetic_views: Iterable
         if pass_ == 0:
             while len(views) < n_factorisation_views and take_view(n):
                 pass
-        fact = views[:n_factorisation_views]
-        dz, ln = factorise_depths(n, [v.current for v in fact], [v.rotation for v in fact], bones)
-        Z = root_depth_for_lengths(ln, model_lengths_m)
-        if length_source == "model":
-            ln = model_lengths_m / Z
-        else:
-            ln = np.clip(ln, length_clip[0] * model_lengths_m / Z, length_clip[1] * model_lengths_m / Z)
-        ln = np.maximum(ln, np.linalg.norm(bone_vectors_2d(n, bones), axis=1))
-
-        cand0 = bone_candidates(bone_vectors_2d(n, bones), ln)
-        amb0 = ambiguous_parts(cand0, body_to_view_rotation(view, n_views), limits, tol_deg)
-        signs = np.where(dz >= 0, 1, -1)
-        source = ["factorisation"] * len(bones)
-        for b in np.flatnonzero(~amb0.ambiguous):
-            if amb0.sign[b] != 0:
-                signs[b] = amb0.sign[b]
-            source[b] = "initial"
-        pending = amb0.ambiguous.copy()
-        k = 0
-        while pending.any():
-            if k >= len(views) and (pass_ > 0 or not take_view(n)):
-                break
-            sv = views[k]
-            k += 1
-            cand = bone_candidates(bone_vectors_2d(sv.current, bones), ln)
-            amb = ambiguous_parts(cand, body_to_view_rotation(view + sv.offset, n_views), limits, tol_deg)
-            lent = borrow_signs(pending, cand0, amb, sv.rotation)
-            for b in np.flatnonzero(lent):
-                signs[b] = lent[b]
-                source[b] = f"view{sv.offset:+d}"
-                pending[b] = False
+        dz, ln, Z = _factorised_lengths(n, views[:n_factorisation_views], bones, model_lengths_m, length_source,
+                                        length_clip)
+        signs, source, amb0 = _resolve_signs(n, ln, dz, bones, view, views, take_view if pass_ == 0 else None,
+                                             limits, n_views, tol_deg)
         target = signs * depth_magnitudes(bone_vectors_2d(n, bones), ln) * Z
         joints_v, _, short = reconstruct_perspective(n_obs, bones, ln * Z, None, Z, root, target)
         if pass_ + 1 < perspective_passes:
-            # weak-perspective equivalents of the observations with the depths just found
-            rel = joints_v - joints_v[root]
-            n = n_obs * (joints_v[:, 2:3] / Z)
-            for sv in views:
-                depth = Z + (rel @ sv.rotation.T)[:, 2:3]
-                corrected = sv.observed * (depth / Z)
-                sv.current = corrected * scale_view(corrected, n, bones)
+            n = _correct_for_perspective(n_obs, joints_v, views, Z, root, bones)
     assert joints_v is not None
     return LiftResult(joints_3d_cam=joints_v @ R_c, root_depth=Z, lengths_m=ln * Z, dz_factorised=dz * Z,
                       signs=signs, sign_source=source, ambiguous_initial=amb0.ambiguous,

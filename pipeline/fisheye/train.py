@@ -286,6 +286,58 @@ def make_optimizer(model: nn.Module, config: TrainConfig) -> torch.optim.Optimiz
     return torch.optim.Adam(model.parameters(), lr=config.lr)
 
 
+def _resume_from(resume: str | Path, config: TrainConfig,
+                 device: torch.device) -> tuple[nn.Module, torch.optim.Optimizer, int]:
+    """Model, optimizer and step of checkpoint ``resume`` for :func:`train`; restores its RNG states."""
+    data = read_checkpoint(resume)
+    diff = _arch_diff(data, config.kind, config.model)
+    if diff:
+        raise CheckpointError(f"{Path(resume)}: cannot resume: architecture differs from the run's config "
+                              f"(checkpoint vs run): {'; '.join(diff)}")
+    model = build_model(config.kind, config.model)
+    _apply_state(model, data.model_state, Path(resume))
+    model.to(device)
+    optimizer = make_optimizer(model, config)
+    if data.optimizer_state is not None:
+        try:
+            optimizer.load_state_dict(data.optimizer_state)
+        except (ValueError, KeyError, RuntimeError) as exc:
+            raise CheckpointError(f"{Path(resume)}: optimizer state does not fit the model: {exc}") from None
+    if data.rng_state is not None:
+        torch.set_rng_state(data.rng_state)
+    cuda_states = data.cuda_rng_state or []
+    if cuda_states and torch.cuda.is_available() and len(cuda_states) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(cuda_states)
+    return model, optimizer, data.step
+
+
+def _fresh_start(config: TrainConfig, model: nn.Module | None,
+                 device: torch.device) -> tuple[nn.Module, torch.optim.Optimizer]:
+    """Seed torch's RNG with ``config.seed``; ``model`` (checked against the config) or fresh weights, and Adam."""
+    torch.manual_seed(config.seed)
+    if model is None:
+        model = build_model(config.kind, config.model)
+    elif model_kind(model) != config.kind:
+        raise ValueError(f"train: model is a {model_kind(model)!r} model, config.kind is {config.kind!r}")
+    elif model.config != config.model:
+        raise ValueError("train: model.config differs from config.model: "
+                         + "; ".join(model.config.architecture_diff(config.model)))
+    model.to(device)
+    return model, make_optimizer(model, config)
+
+
+def _set_output_stats(lifting: nn.Module, first: Batch, config: TrainConfig) -> None:
+    """Set a fresh lifting network's 3D output statistics from the first batch's usable 3D labels."""
+    j3 = torch.as_tensor(first["joints_3d_cam"])
+    keep = first.get("has_3d")
+    if keep is None and config.fraction_3d < 1.0:
+        keep = has_3d_mask(first["id"], config.fraction_3d, config.seed)
+    if keep is not None:  # only samples whose 3D label the run may use
+        j3 = j3[torch.as_tensor(keep, dtype=torch.bool).cpu()]
+    if len(j3):
+        lifting.set_output_stats(j3)
+
+
 def train(config: TrainConfig, batches: BatchSource, out: str | Path | None = None,
           resume: str | Path | None = None, model: nn.Module | None = None, device: str | torch.device = "cpu",
           progress: bool = True, metrics: Callable[[nn.Module], dict[str, Any]] | None = None) -> TrainResult:
@@ -323,51 +375,16 @@ def train(config: TrainConfig, batches: BatchSource, out: str | Path | None = No
         out = out if rank == 0 else None
     start = 0
     if resume is not None:
-        data = read_checkpoint(resume)
-        diff = _arch_diff(data, config.kind, config.model)
-        if diff:
-            raise CheckpointError(f"{Path(resume)}: cannot resume: architecture differs from the run's config "
-                                  f"(checkpoint vs run): {'; '.join(diff)}")
-        model = build_model(config.kind, config.model)
-        _apply_state(model, data.model_state, Path(resume))
-        model.to(device)
-        optimizer = make_optimizer(model, config)
-        if data.optimizer_state is not None:
-            try:
-                optimizer.load_state_dict(data.optimizer_state)
-            except (ValueError, KeyError, RuntimeError) as exc:
-                raise CheckpointError(f"{Path(resume)}: optimizer state does not fit the model: {exc}") from None
-        start = data.step
-        if data.rng_state is not None:
-            torch.set_rng_state(data.rng_state)
-        cuda_states = data.cuda_rng_state or []
-        if cuda_states and torch.cuda.is_available() and len(cuda_states) == torch.cuda.device_count():
-            torch.cuda.set_rng_state_all(cuda_states)
+        model, optimizer, start = _resume_from(resume, config, device)
     else:
-        torch.manual_seed(config.seed)
-        if model is None:
-            model = build_model(config.kind, config.model)
-        elif model_kind(model) != config.kind:
-            raise ValueError(f"train: model is a {model_kind(model)!r} model, config.kind is {config.kind!r}")
-        elif model.config != config.model:
-            raise ValueError("train: model.config differs from config.model: "
-                             + "; ".join(model.config.architecture_diff(config.model)))
-        model.to(device)
-        optimizer = make_optimizer(model, config)
+        model, optimizer = _fresh_start(config, model, device)
     history: list[dict[str, float]] = []
     iterator = None if callable(batches) else iter(batches)
     first: Batch | None = None
     lifting = model.lifting if isinstance(model, FisheyePoseNet) else model
     if resume is None and not bool(lifting.out_stats_set) and start < config.steps:
         first = batches(start) if iterator is None else next(iterator)
-        j3 = torch.as_tensor(first["joints_3d_cam"])
-        keep = first.get("has_3d")
-        if keep is None and config.fraction_3d < 1.0:
-            keep = has_3d_mask(first["id"], config.fraction_3d, config.seed)
-        if keep is not None:  # only samples whose 3D label the run may use
-            j3 = j3[torch.as_tensor(keep, dtype=torch.bool).cpu()]
-        if len(j3):
-            lifting.set_output_stats(j3)
+        _set_output_stats(lifting, first, config)
     ckpt = Path(out) if out is not None else None
     bar = tqdm(range(start, config.steps), initial=start, total=config.steps, disable=not progress,
                desc=f"fisheye {config.kind}", dynamic_ncols=True)

@@ -170,6 +170,58 @@ def _lr_at(step: int, steps: int, lr: float) -> float:
     return lr * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, t))))
 
 
+def _start_run(out: Path, config: PartDetectorConfig, lr: float, seed: int,
+               resume: bool) -> tuple[PartDetector, torch.optim.Optimizer, int, list[dict[str, float]], float,
+                                      list[dict[str, Any]]]:
+    """Model, Adam, first step, loss history, seconds trained and slices of a fresh run, or of ``out`` resumed."""
+    torch.manual_seed(seed)
+    model = PartDetector(config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)
+    start = 0
+    history: list[dict[str, float]] = []
+    seconds_before = 0.0
+    slices: list[dict[str, Any]] = []
+    if resume and out.exists():
+        model, meta = read_part_detector(out)
+        if model.config != config:
+            raise PartDetectorCheckpointError(f"{out}: cannot resume: its config {model.config.to_dict()} differs "
+                                              f"from the requested {config.to_dict()}")
+        optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)
+        start = int(meta["step"])
+        history = list(meta.get("losses", []))
+        seconds_before = float(meta.get("train_seconds", 0.0))
+        slices = list(meta.get("slices", []))
+        opath = _optim_path(out)
+        if opath.is_file():
+            try:
+                ostate = torch.load(opath, map_location="cpu", weights_only=True)
+                if int(ostate["step"]) != start:
+                    raise ValueError(f"step {ostate['step']} != weights step {start}")
+                optimizer.load_state_dict(ostate["optimizer"])
+            except Exception as exc:
+                raise PartDetectorCheckpointError(f"{opath}: cannot resume the optimizer: "
+                                                  f"{type(exc).__name__}: {exc}") from None
+    return model, optimizer, start, history, seconds_before, slices
+
+
+def _train_step(model: PartDetector, optimizer: torch.optim.Optimizer, pool: _Pool, config: PartDetectorConfig,
+                aug: Augment, perm: Sequence[int], step: int, steps: int, batch_size: int, lr: float,
+                seed: int) -> float:
+    """One Adam step of :func:`train_part_detector` on the batch drawn for ``(seed, step)``; returns the loss."""
+    rng = np.random.default_rng([seed, step])
+    index = rng.integers(0, len(pool.ids), batch_size)
+    x, j, v = _batch(pool, index, config, rng, aug, perm)
+    for g in optimizer.param_groups:
+        g["lr"] = _lr_at(step, steps, lr)
+    loss = crop_loss(model, x, j, v)
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"train_part_detector: non-finite loss at step {step}")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return float(loss.detach())
+
+
 def train_part_detector(dataset_dirs: Sequence[str | Path], out: Path, steps: int = 1500, batch_size: int = 32,
                         lr: float = 1e-3, seed: int = 0, progress: bool = True,
                         config: PartDetectorConfig | None = None, augment: Augment | None = None,
@@ -208,33 +260,7 @@ def train_part_detector(dataset_dirs: Sequence[str | Path], out: Path, steps: in
         raise ValueError(f"train_part_detector: joint set {config.joint_set!r} has {len(names)} joints, "
                          f"config.num_joints is {config.num_joints}")
     perm = mirror_permutation(names)
-    torch.manual_seed(seed)
-    model = PartDetector(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)
-    start = 0
-    history: list[dict[str, float]] = []
-    seconds_before = 0.0
-    slices: list[dict[str, Any]] = []
-    if resume and out.exists():
-        model, meta = read_part_detector(out)
-        if model.config != config:
-            raise PartDetectorCheckpointError(f"{out}: cannot resume: its config {model.config.to_dict()} differs "
-                                              f"from the requested {config.to_dict()}")
-        optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)
-        start = int(meta["step"])
-        history = list(meta.get("losses", []))
-        seconds_before = float(meta.get("train_seconds", 0.0))
-        slices = list(meta.get("slices", []))
-        opath = _optim_path(out)
-        if opath.is_file():
-            try:
-                ostate = torch.load(opath, map_location="cpu", weights_only=True)
-                if int(ostate["step"]) != start:
-                    raise ValueError(f"step {ostate['step']} != weights step {start}")
-                optimizer.load_state_dict(ostate["optimizer"])
-            except Exception as exc:
-                raise PartDetectorCheckpointError(f"{opath}: cannot resume the optimizer: "
-                                                  f"{type(exc).__name__}: {exc}") from None
+    model, optimizer, start, history, seconds_before, slices = _start_run(out, config, lr, seed, resume)
     data_info = {"datasets": pool.roots, "samples": len(pool.ids), "skipped": pool.skipped,
                  "joint_set": config.joint_set}
     train_info = {"steps": steps, "batch_size": batch_size, "lr": lr, "seed": seed, "augment": aug.to_dict(),
@@ -257,18 +283,7 @@ def train_part_detector(dataset_dirs: Sequence[str | Path], out: Path, steps: in
     bar = tqdm(range(start, end), initial=start, total=steps, disable=not progress, desc="part detector",
                dynamic_ncols=True, file=sys.stderr)
     for step in bar:
-        rng = np.random.default_rng([seed, step])
-        index = rng.integers(0, len(pool.ids), batch_size)
-        x, j, v = _batch(pool, index, config, rng, aug, perm)
-        for g in optimizer.param_groups:
-            g["lr"] = _lr_at(step, steps, lr)
-        loss = crop_loss(model, x, j, v)
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"train_part_detector: non-finite loss at step {step}")
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        running.append(float(loss.detach()))
+        running.append(_train_step(model, optimizer, pool, config, aug, perm, step, steps, batch_size, lr, seed))
         done = step + 1
         if len(running) >= 10 or done == end:
             history.append({"step": done, "loss": float(np.mean(running))})

@@ -46,6 +46,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     import bpy
 
     from datagen.blender.mannequin import apply_appearance, build_mannequin
+    from datagen.bodies.bone_map import BONE_MAP_PROP
 
     out = args.out.expanduser().resolve()
     if out.suffix != ".blend":
@@ -53,6 +54,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = build_mannequin(args.name, height=args.height, rng=args.seed, detail=args.detail)
+    arm[BONE_MAP_PROP] = "mannequin"  # as datagen.blender.bodies.build_body marks it: retargeting finds its map
     if args.seed is not None:
         apply_appearance(arm, args.seed)
     bpy.ops.wm.save_as_mainfile(filepath=str(out), check_existing=False)

@@ -236,7 +236,8 @@ def check_blend(path: str) -> dict[str, Any]:
         mesh = mannequin_mesh(arm)
         out.update(n_bones=len(arm.data.bones), mesh=mesh.name, n_vertices=len(mesh.data.vertices),
                    n_groups=len(mesh.vertex_groups), height=arm["posesynth_height"], seed=arm["posesynth_seed"],
-                   has_appearance="posesynth_appearance" in arm, in_scene=arm.name in bpy.context.scene.objects)
+                   has_appearance="posesynth_appearance" in arm, in_scene=arm.name in bpy.context.scene.objects,
+                   bone_map=arm.get("posesynth_bone_map"))
     return out
 
 
@@ -248,6 +249,7 @@ def assert_blend_checks(out: dict[str, Any], height: float, seed: int | None) ->
     assert VERTEX_RANGE[0] <= out["n_vertices"] <= VERTEX_RANGE[1], out
     assert abs(out["height"] - height) < 1e-9 and out["seed"] == (-1 if seed is None else seed), out
     assert out["has_appearance"] == (seed is not None) and out["in_scene"], out
+    assert out["bone_map"] == "mannequin", out  # the add-on's "Onto active body" needs it
 
 
 if __name__ == "__main__":

@@ -1,14 +1,8 @@
-"""PoseSynth dataset generation CLI.
+"""``python -m datagen`` and ``blender -b --python datagen/__main__.py -- ...``: dataset generation.
 
-    python -m datagen --config FILE|PRESET --out DIR --num N --seed S [--shard I/N] [--backend local|ray]
-    blender -b --python datagen/__main__.py -- --config ... (the same arguments, after "--")
-
-Presets: external_pinhole, external_fisheye, egocentric_fisheye (datagen/dataset/presets/*.toml).
-Rerunning the same command after a kill completes the set; the same seed gives the same
-samples however the work is sharded. Exit status 0 on success, 2 on bad input (or, inside
-a Blender binary, when no project environment matches its Python), 1 when rendering or
-anything else failed — also inside Blender without ``--python-exit-code``
-(:mod:`datagen.blender.bootstrap`).
+The command line is :mod:`datagen.cli.generate` (its docstring lists the arguments and exit
+statuses). This file stays a plain script so that a Blender binary can run it: the standard
+library only until :mod:`datagen.blender.bootstrap` has found the project's environment.
 """
 
 from __future__ import annotations

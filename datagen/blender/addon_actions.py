@@ -22,10 +22,9 @@ from datagen.blender import compat
 from datagen.blender.estimate_import import apply_camera_model, camera_model_of
 from datagen.bodies.bone_map import bone_map_name
 from datagen.core.cameras import CameraModel, Pinhole
-from datagen.core.geometry import blender_camera_matrix_world, world_to_camera_from_blender
 
 #: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
-from datagen.dataset.estimate_layout import _unit
+from datagen.core.geometry import blender_camera_matrix_world, unit_or_none, world_to_camera_from_blender
 from datagen.dataset.estimators import camera_file_of
 from datagen.dataset.jobs import DatasetJob
 
@@ -84,7 +83,7 @@ def camera_pose_for_body(arm_obj: bpy.types.Object | None, egocentric: bool, dis
     if not egocentric:
         return external_camera(at["pelvis"], facing, 0.0, math.radians(elevation_deg), distance_m)
     top = at.get("head_top", at["head"] + np.array([0.0, 0.0, 0.1]))
-    up = _unit(top - at.get("neck", at["head"] - np.array([0.0, 0.0, 0.1])))
+    up = unit_or_none(top - at.get("neck", at["head"] - np.array([0.0, 0.0, 0.1])))
     return egocentric_camera(at["head"], facing, up if up is not None else np.array([0.0, 0.0, 1.0]),
                              math.radians(pitch_deg), 0.2, 0.1)
 

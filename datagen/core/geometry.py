@@ -71,3 +71,9 @@ def blender_camera_matrix_world(world_to_camera: np.ndarray) -> np.ndarray:
 def world_to_camera_from_blender(matrix_world: np.ndarray) -> np.ndarray:
     """OpenCV world-to-camera from a Blender camera object's ``matrix_world`` (no scale)."""
     return CV_TO_BLENDER_CAMERA @ invert_rigid(np.asarray(matrix_world, dtype=np.float64))
+
+
+def unit_or_none(v: np.ndarray, eps: float = 1e-12) -> np.ndarray | None:
+    """``v / |v|``, or None when ``|v| < eps`` (a direction that is not defined)."""
+    n = float(np.linalg.norm(v))
+    return None if n < eps else v / n

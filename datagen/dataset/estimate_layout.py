@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datagen.core.geometry import unit_or_none
+
 #: OpenCV world-to-camera used when an estimate has no camera pose: camera at the origin,
 #: optical axis = world +Y, image right = world +X, image down = world -Z.
 DEFAULT_WORLD_TO_CAMERA = np.array([[1.0, 0.0, 0.0, 0.0],
@@ -34,11 +36,6 @@ class BoneSpec:
     parent: str | None
     connect: bool
     roll_towards: tuple[float, float, float]
-
-
-def _unit(v: np.ndarray) -> np.ndarray | None:
-    n = float(np.linalg.norm(v))
-    return None if n < 1e-12 else v / n
 
 
 def bone_layout(names: Sequence[str], joints: np.ndarray, parents: Sequence[int],
@@ -71,13 +68,13 @@ def bone_layout(names: Sequence[str], joints: np.ndarray, parents: Sequence[int]
         else:
             d, length = None, ROOT_BONE_LENGTH
             for c in children[j]:
-                d = _unit(joints[c] - tail)
+                d = unit_or_none(joints[c] - tail)
                 if d is not None:
                     length = float(np.clip(0.5 * np.linalg.norm(joints[c] - tail), 0.05, 0.15))
                     break
             head, connect = tail - length * (d if d is not None else up), False
-        axis = _unit(tail - head)
-        towards = _unit(-(head + tail) / 2.0)  # from the bone to the camera centre
+        axis = unit_or_none(tail - head)
+        towards = unit_or_none(-(head + tail) / 2.0)  # from the bone to the camera centre
         if towards is None or axis is None or abs(float(np.dot(towards, axis))) > 0.999:
             towards = np.array([0.0, 0.0, 1.0]) if axis is None or abs(axis[2]) < 0.9 else up
         out.append(BoneSpec(names[j], tuple(map(float, head)), tuple(map(float, tail)),

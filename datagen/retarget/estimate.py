@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen import mocap
+from datagen.core.geometry import unit_or_none
 from datagen.mocap.skeleton import SourceMapping, Term
 from datagen.retarget.transfer import rotation_between
 
@@ -55,8 +56,7 @@ def canonical_names_of(names: Sequence[str]) -> dict[str, str]:
 
 
 def _unit(v: np.ndarray) -> np.ndarray | None:
-    n = float(np.linalg.norm(v))
-    return None if n < _EPS else v / n
+    return unit_or_none(v, _EPS)
 
 
 def kabsch(rest: np.ndarray, posed: np.ndarray) -> np.ndarray | None:

@@ -45,6 +45,7 @@ import numpy as np
 from datagen.core.files import read_json
 from datagen.core.paths import data_path
 from pipeline.common.metrics import HUMANEVA15, group_pck
+from pipeline.selfocc.front_end.crops import box_from_coco, box_from_mpii
 from pipeline.selfocc.front_end.types import Detection2D
 
 #: A person is kept only with at least this many labelled HumanEva-15 joints.
@@ -174,10 +175,9 @@ def load_coco(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
                 skipped.append({"source": "coco", "person_id": int(ann.get("id", k)), "labelled": int(visible.sum()),
                                 "reason": "iscrowd" if ann.get("iscrowd", 0) else f"< {min_labelled} labelled joints"})
             continue
-        x, y, w, h = (float(v) for v in bbox)
         out.append(PhotoPerson(
             image_path=path.parent / images[ann["image_id"]]["file_name"],
-            box=(x - 0.5, y - 0.5, x + w - 0.5, y + h - 0.5),
+            box=box_from_coco(bbox),
             joints_2d=joints, visible=visible, source="coco",
             norm_length=_torso(joints, visible), head_length=math.nan, person_id=int(ann.get("id", k)),
         ))
@@ -213,14 +213,13 @@ def load_mpii(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
                 skipped.append({"source": "mpii", "person_id": k, "labelled": int(visible.sum()),
                                 "reason": f"< {min_labelled} labelled joints"})
             continue
-        cx, cy = (float(v) - 1.0 for v in rec["center"])
-        half = 100.0 * float(rec["scale"])
-        if not half > 0:
+        center = [float(v) - 1.0 for v in rec["center"]]  # MATLAB 1-based -> OpenCV pixel centres
+        if not float(rec["scale"]) > 0:
             raise ValueError(f"{where}: 'scale' must be positive, got {rec['scale']}")
         neck, top = MPII16.index("upper_neck"), MPII16.index("head_top")
         head_length = float(np.linalg.norm(xy[top] - xy[neck])) if labelled[neck] and labelled[top] else math.nan
         out.append(PhotoPerson(
-            image_path=path.parent / rec["image"], box=(cx - half, cy - half, cx + half, cy + half),
+            image_path=path.parent / rec["image"], box=box_from_mpii(center, float(rec["scale"])),
             joints_2d=joints, visible=visible, source="mpii",
             norm_length=_torso(joints, visible), head_length=head_length, person_id=k,
         ))

@@ -30,8 +30,8 @@ def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[st
     """Build ``body`` in an empty scene, retarget a clip piece, read Blender's pose back, measure."""
     import bpy
 
+    from datagen.blender.bodies import build_body
     from datagen.blender.retarget import posed_bone_ends, read_rig, retarget_onto
-    from datagen.blender.retarget_run import build_body
     from datagen.retarget.quality import quality
 
     bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -52,15 +52,11 @@ def _motion(path: str) -> mocap.Motion:
 
 def _build_body(body: dict[str, Any]) -> bpy.types.Object:
     """The planned body; asset bodies are scaled (in their data, not the objects) to the planned height."""
-    if body["kind"] == "mannequin":
-        from datagen.blender.mannequin import build_mannequin
-
-        arm = build_mannequin(height=float(body["height_m"]), rng=int(body["seed"]))
-        arm[BONE_MAP_PROP] = "mannequin"
-        return arm
-    from mathutils import Matrix
-
     from datagen.blender.bodies import build_body
+
+    if body["kind"] == "mannequin":
+        return build_body("mannequin", height=float(body["height_m"]), rng=int(body["seed"]))
+    from mathutils import Matrix
 
     arm = build_body(body["kind"])
     scale = float(body["height_m"]) / float(arm["posesynth_height"])

@@ -96,8 +96,8 @@ def write_sample(out_dir: str | Path, sample_id: str, rgb: np.ndarray, depth: np
         raise DatasetError(f"is {label.get('id')!r}, expected the sample id {sample_id!r}", f"label {sample_id}", "id")
     for key in ("image", "depth", "mask"):
         if label.get(key) != rel[key]:
-            raise DatasetError(f"is {label.get(key)!r}, expected {rel[key]!r} (use dataset_io.sample_files)",
-                               f"label {sample_id}", key)
+            raise DatasetError(f"is {label.get(key)!r}, expected {rel[key]!r} "
+                               "(use datagen.dataset.layout.sample_files)", f"label {sample_id}", key)
     if (label.get("width"), label.get("height")) != (shape[1], shape[0]):
         raise DatasetError(f"width x height = {label.get('width')} x {label.get('height')} differ from the "
                            f"image, {shape[1]} x {shape[0]}", f"label {sample_id}", "width")

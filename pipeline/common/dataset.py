@@ -5,7 +5,7 @@
     train, test = split_by_clip(ds, ["02_01"])
 
 Labels hold the canonical joints (``datagen.mocap.canonical_joints()``); a ``joint_set``
-other than ``"canonical"`` maps them through a target skeleton file (``datagen/skeletons/
+other than ``"canonical"`` maps them through a target skeleton file (``datagen/mocap/skeletons/
 <name>.json``, :func:`datagen.mocap.load_target`): 3D joints are the target's combination of
 canonical 3D joints, and 2D joints are the *projection* of those 3D joints through the labelled
 camera (exact also for a target joint that is a mean of canonical joints, whose 2D point is

@@ -9,7 +9,7 @@ length thorax-pelvis for PCK@0.2 torso; head segment upper_neck-head_top for MPI
 * A person whose ``norm`` is not finite or not positive cannot be scored: all its joints are
   left out and counted in ``n_persons_no_norm``.
 
-Joints are HumanEva-15 (``datagen/skeletons/humaneva15.json`` order) unless other names are
+Joints are HumanEva-15 (``datagen/mocap/skeletons/humaneva15.json`` order) unless other names are
 given. :func:`group_pck` pools left/right joints into the groups of paper A's Table 1 (Head,
 Shoulder, Elbow, Wrist, Hip, Knee, Ankle, Total = mean of the seven groups, as in that table).
 """
@@ -42,7 +42,7 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(pred) - np.asarray(gt), axis=-1).mean())
 
 
-#: HumanEva-15 joint names, in label order (same as ``datagen/skeletons/humaneva15.json``).
+#: HumanEva-15 joint names, in label order (same as ``datagen/mocap/skeletons/humaneva15.json``).
 HUMANEVA15 = (
     "pelvis", "thorax", "head",
     "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist",

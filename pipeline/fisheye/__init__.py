@@ -4,7 +4,7 @@ Paper B (``papers/B_fisheye_autocalibration_egocentric_pose.md``): a ResNet + 3 
 predicts 16 xR-EgoPose joint heatmaps (64 x 64 from a 256 x 256 image); soft-argmax turns them
 into 2D joints that a Martinez-style residual MLP lifts to 3D joints in the camera frame, while a
 second MLP branch predicts the fisheye intrinsics (f, cx, cy, k1, k2). During training the 3D
-joints are reprojected with the *predicted* intrinsics through :func:`datagen.cameras.
+joints are reprojected with the *predicted* intrinsics through :func:`datagen.core.cameras.
 kannala_brandt_project` and compared with the 2D ground truth (the auto-calibration loss L_ac).
 
 Modules:

@@ -91,7 +91,7 @@ def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = N
     file's folder; None for none), ``joint_names``, ``joints_2d`` (J x 2 pixels of the given image,
     OpenCV convention), ``joints_3d_cam`` (J x 3 metres, OpenCV camera frame), ``camera`` and
     ``scores`` (J heatmap maxima in [0, 1]), plus ``predicted_camera``: the network's lens as a
-    ``datagen.cameras.from_dict`` spec of the given image (kannala_brandt, fx, fy, cx, cy,
+    ``datagen.core.cameras.from_dict`` spec of the given image (kannala_brandt, fx, fy, cx, cy,
     k = [k1, k2, 0, 0], width, height, fov_deg), ``low_confidence`` and ``reason``. ``camera`` is
     that prediction, or the ``camera`` argument (a known calibration of the input image, e.g. the
     add-on's ``--camera``) when given; the 3D joints are the network's either way (paper B uses

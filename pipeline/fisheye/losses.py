@@ -14,7 +14,7 @@ weights lambda_hm = 1e7, lambda_ac = 50 only make sense in some units):
   squared Euclidean 3D error in **millimetres** (mm^2; 3D is metres everywhere else, the loss
   converts). At 50-70 mm MPJPE this is ~3e3..6e3, the same order as the heatmap term.
 * ``L_ac``: the 3D prediction projected with the *predicted* calibration (R = I, T = 0) through
-  :func:`datagen.cameras.kannala_brandt_project`, compared with the 2D ground truth in **pixels of
+  :func:`datagen.core.cameras.kannala_brandt_project`, compared with the 2D ground truth in **pixels of
   the network input image** (256 x 256): per joint |du| + |dv| (``"l1"``, the paper's choice) or
   du^2 + dv^2 (``"l2"``, the paper's Ours_L2 ablation), mean over joints with visibility > 0.
   A few pixels of error gives 50 x L_ac ~ 1e2.
@@ -113,7 +113,7 @@ def pose3d_loss(pred: torch.Tensor, target: torch.Tensor, has_3d: torch.Tensor |
 def project_with_calib(joints_3d: torch.Tensor, calib: torch.Tensor) -> torch.Tensor:
     """Pixels (B, J, 2) of camera-frame joints (B, J, 3) under [f, cx, cy, k1, k2] (B, 5), R = I, T = 0.
 
-    Uses :func:`datagen.cameras.kannala_brandt_project` (fx = fy = f, k3 = k4 = 0), the one
+    Uses :func:`datagen.core.cameras.kannala_brandt_project` (fx = fy = f, k3 = k4 = 0), the one
     camera-model definition, so it is differentiable w.r.t. the joints and all five parameters.
     """
     f, cx, cy, k1, k2 = (calib[:, i:i + 1] for i in range(5))

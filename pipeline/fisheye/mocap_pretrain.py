@@ -12,9 +12,9 @@ For each sample index (deterministic: everything is drawn from ``sample_seed(see
    (``to_target``, default xr_egopose16), world frame (Blender, Z up), metres;
 3. a head-mounted camera, :func:`datagen.rigs.egocentric_camera` at the canonical ``head`` joint
    with the head's own forward/up axes (see ``head_frame``), the datagen egocentric defaults
-   (``datagen.config.DEFAULTS["camera"]``: 0.20 m ahead, 0.10 m above, pitch 55-75 degrees,
+   (``datagen.dataset.config.DEFAULTS["camera"]``: 0.20 m ahead, 0.10 m above, pitch 55-75 degrees,
    mount jitter +-3 degrees and +-1 cm on each axis);
-4. a random paper-B lens from :class:`datagen.cameras.FisheyeSampler` (256 x 256, 190 degrees,
+4. a random paper-B lens from :class:`datagen.core.camera_samplers.FisheyeSampler` (256 x 256, 190 degrees,
    f x [0.9, 1.1], principal point +-3 %, k1 in [-0.06, 0.06], k2 in [-0.01, 0.01]);
 5. ``joints_3d_cam`` = world_to_camera applied to the joints (OpenCV camera frame, metres) and
    ``joints_2d`` = ``lens.project(joints_3d_cam)`` (pixels, OpenCV convention); visibility 2 where

@@ -12,7 +12,7 @@
     x, conf = lifting_inputs(joints_2d_px, visibility, cfg.image_size)
     out = lift(x, conf)                       # {"joints_3d", "calib"}
 
-Joints are the xR-EgoPose 16 (``datagen/skeletons/xr_egopose16.json`` order). Pixels follow the
+Joints are the xR-EgoPose 16 (``datagen/mocap/skeletons/xr_egopose16.json`` order). Pixels follow the
 OpenCV convention ((0, 0) is the centre of the top-left pixel). *Normalised* 2D coordinates map
 the image's outer edges to -1 and +1: ``x = (2 u + 1) / W - 1`` (the ``align_corners=False``
 convention), so they do not depend on the image or heatmap resolution.
@@ -20,7 +20,7 @@ convention), so they do not depend on the image or heatmap resolution.
 Calibration parameterisation (all finite for any network output, always a valid lens):
 ``f = f0 (1 + s_f tanh(a))`` around the nominal equidistant focal ``f0`` whose ``fov_deg`` spans
 the image width; ``cx = (W - 1) / 2 + s_c W tanh(b)`` (same for cy with H); ``k = mid + half
-tanh(c)`` over the configured k1/k2 ranges. The defaults cover :class:`datagen.cameras.
+tanh(c)`` over the configured k1/k2 ranges. The defaults cover :class:`datagen.core.camera_samplers.
 FisheyeSampler`'s ranges: f and c with a factor-2 margin (f0 x [0.8, 1.2], +-6 % of the size),
 k1 in [-0.06, 0.06], k2 in [-0.01, 0.01] exactly (a wider k box would contain non-monotonic
 lenses at 190 degrees; the config refuses such boxes). With zero raw outputs (the initial state)
@@ -59,7 +59,7 @@ class FisheyeConfig:
 
     Attributes:
         backbone: ResNet depth, 18, 34 or 50 (paper: 50).
-        joint_set: target skeleton of the joints (``datagen/skeletons/<name>.json``).
+        joint_set: target skeleton of the joints (``datagen/mocap/skeletons/<name>.json``).
         num_joints: number of joints (16 for xr_egopose16).
         image_size: network input (W, H) in pixels; both divisible by 32 (paper: 256 x 256).
         deconv_layers, deconv_channels: the heatmap head (paper: 3 layers of 256, 4x4, stride 2),

@@ -5,7 +5,7 @@ Readers (files in the shared data directory, read through :func:`datagen.paths.d
 * :func:`load_coco` - COCO person keypoints (17 joints, ``images/coco/test_coco.json``);
 * :func:`load_mpii` - MPII Human Pose in mmpose's json (16 joints, ``images/mpii/test_mpii.json``).
 
-Each returns :class:`PhotoPerson` records in HumanEva-15 order (``datagen/skeletons/humaneva15.json``).
+Each returns :class:`PhotoPerson` records in HumanEva-15 order (``datagen/mocap/skeletons/humaneva15.json``).
 Pixels are in the OpenCV convention ((0, 0) = centre of the top-left pixel):
 
 * COCO keypoints are integer pixel indices (already that convention); COCO boxes

@@ -6,12 +6,12 @@ mediapipe wheel: it runs offline). mediapipe is imported lazily, on the first ca
 importing :mod:`pipeline.selfocc` (and anything in ``datagen``) never needs it. One ``Pose``
 graph per ``min_detection_confidence`` is built per process and reused.
 
-Mapping of the 33 BlazePose landmarks to HumanEva-15 (``datagen/skeletons/humaneva15.json``):
+Mapping of the 33 BlazePose landmarks to HumanEva-15 (``datagen/mocap/skeletons/humaneva15.json``):
 
 * limbs: the BlazePose shoulder/elbow/wrist/hip/knee/ankle of the same side (left = the
   person's left, as in BlazePose, COCO and the synthetic labels);
 * ``pelvis`` = midpoint of the two hips (landmarks 23, 24), as the canonical ``pelvis``
-  (midpoint of the hips, ``datagen/skeletons/canonical.json``);
+  (midpoint of the hips, ``datagen/mocap/skeletons/canonical.json``);
 * ``thorax`` = midpoint of the two shoulders (11, 12): HumanEva-15 ``thorax`` is canonical
   ``spine_upper`` = CMU ``Neck`` / ASF ``lowerneck`` start, the base of the neck between the
   shoulders;

@@ -85,7 +85,7 @@ class PartDetectorConfig:
     """Architecture of the part detector (JSON-able: :meth:`to_dict`, :meth:`from_dict`).
 
     Attributes:
-        joint_set: target skeleton (``datagen/skeletons/<name>.json``); HumanEva-15.
+        joint_set: target skeleton (``datagen/mocap/skeletons/<name>.json``); HumanEva-15.
         num_joints: number of heatmaps (15).
         input_size: side of the square RGB crop in pixels (128).
         backbone: ResNet depth (18).

@@ -14,7 +14,7 @@ import numpy as np
 
 
 def humaneva15_tree() -> tuple[list[str], list[int]]:
-    """Joint names and parent indices of ``datagen/skeletons/humaneva15.json`` (root: pelvis, -1)."""
+    """Joint names and parent indices of ``datagen/mocap/skeletons/humaneva15.json`` (root: pelvis, -1)."""
     from datagen.mocap import load_target
 
     t = load_target("humaneva15")

@@ -1,7 +1,7 @@
 """Result type shared by estimator A's 2D front ends (part detector, MediaPipe).
 
 Every front end returns one :class:`Detection2D` per person, in the HumanEva-15 joint order of
-``datagen/skeletons/humaneva15.json`` (pelvis, thorax, head, l_shoulder, l_elbow, l_wrist,
+``datagen/mocap/skeletons/humaneva15.json`` (pelvis, thorax, head, l_shoulder, l_elbow, l_wrist,
 r_shoulder, r_elbow, r_wrist, l_hip, l_knee, l_ankle, r_hip, r_knee, r_ankle). Pixels are in the
 OpenCV convention of the *full* input image: x right, y down, (0, 0) is the centre of the
 top-left pixel.

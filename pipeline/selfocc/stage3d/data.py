@@ -4,7 +4,7 @@ Paper A, section 3.2.1 ("Extracting 3D training data", "Normalised skeleton"):
 
 1. Frames are taken from every CMU clip (the paper: 5 random frames per sequence; here
    ``frames_per_clip`` random frames, seeded, after the clip's leading T-pose frames), mapped
-   to the 15 HumanEva-style joints (``datagen/skeletons/humaneva15.json``).
+   to the 15 HumanEva-style joints (``datagen/mocap/skeletons/humaneva15.json``).
 2. Each pose is centred on its pelvis and turned about the vertical (world Z) so that the body,
    whose heading is measured from the hips (:func:`datagen.rigs.body_facing`), faces world -y.
    This heading-aligned, pelvis-centred frame is the **body frame** (metres, Z up, the body's
@@ -138,7 +138,7 @@ def discover_clips(root: str | Path | None = None) -> list[ClipFile]:
     """Every clip under ``root`` (default ``data_dir()/"mocap"``), one file per clip id.
 
     ASF/AMC is preferred when a take also exists as BVH (the cgspeed MB BVH drops the thorax
-    bone length, see ``datagen/skeletons/README.md``). Sorted by clip id.
+    bone length, see ``datagen/mocap/skeletons/README.md``). Sorted by clip id.
     """
     base = Path(root) if root is not None else data_dir() / "mocap"
     found: dict[str, ClipFile] = {}

@@ -22,7 +22,9 @@ and 5.0.1, identical on all three):
   only, and the first sample goes through the pixel centre: the data passes are exact
   point samples at pixel centres (box test: relative depth error 1e-5).
 * Masks: the person mask is the Object Index pass (``object.pass_index``; see
-  ``persons``); body parts come from a second 1-sample render with a view-layer
+  ``persons``); body parts come from the Material Index pass when the persons' materials
+  were split by part (:func:`datagen.blender.render_passes.split_materials_by_part`, what
+  dataset generation does), else from a second 1-sample render with a view-layer
   material override that emits the mesh's ``part_id`` attribute.
 * Passes are written by a compositor File Output node as one single-layer float32
   OPEN_EXR per pass (the only method that works on all three versions; 5.0 writes
@@ -66,7 +68,14 @@ import bpy
 import numpy as np
 
 from datagen.blender import compat
-from datagen.blender.render_passes import _collect, _label_render_settings, _pass_files, _person_indices, _render
+from datagen.blender.render_passes import (
+    _collect,
+    _label_render_settings,
+    _pass_files,
+    _person_indices,
+    _render,
+    parts_in_material_index,
+)
 from datagen.blender.render_setup import (
     ALL_PASSES,
     CYCLES_BACKGROUND_DEPTH,
@@ -93,7 +102,8 @@ def _render_raw(scene: bpy.types.Scene, passes: Sequence[str], persons: Sequence
     keys = ["rgb", "alpha", "object_index"]
     if "depth" in passes:
         keys.append("depth")
-    if "material" in passes:
+    parts_from_materials = "parts" in passes and parts_in_material_index(persons)
+    if "material" in passes or parts_from_materials:
         keys.append("material_index")
     timings = {"render_s": 0.0, "label_render_s": 0.0}
     raw: dict[str, Any] = {}
@@ -115,7 +125,13 @@ def _render_raw(scene: bpy.types.Scene, passes: Sequence[str], persons: Sequence
             raw["cycles_depth"] = np.where(d >= 0.5 * CYCLES_BACKGROUND_DEPTH, np.inf, d).astype(np.float32)
         if "material_index" in files:
             raw["material_index"] = np.rint(files["material_index"][..., 0]).astype(np.int32)
-        if "parts" in passes:
+        if parts_from_materials:
+            part = np.clip(raw["material_index"], 0, 255).astype(np.uint8)
+            part[raw["object_index"] <= 0] = 0
+            raw["part_index"] = part
+            if "material" not in passes:
+                del raw["material_index"]
+        elif "parts" in passes:
             with _label_render_settings(scene, view_layer, part_attribute), \
                     _pass_files(scene, view_layer, tmp, ["rgb"]):
                 timings["label_render_s"] = _render(scene)

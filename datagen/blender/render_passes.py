@@ -1,4 +1,12 @@
-"""Render passes through the compositor: EXR file outputs, reading them back, the part-label material and settings."""
+"""Render passes through the compositor: EXR file outputs, reading them back, and the part labels.
+
+Part labels come one of two ways. Bodies whose materials were split by part
+(:func:`split_materials_by_part`: every material of a person mesh carries the part id as its
+``pass_index``) get them from the beauty render's Material Index pass, at no extra cost;
+any other scene from a second 1-sample render with an emission override of the ``part_id``
+attribute (:func:`_label_render_settings`). Both read the surface that the pixel-centre
+sample hits, so they give the same labels.
+"""
 
 from __future__ import annotations
 
@@ -141,6 +149,79 @@ def _render(scene: bpy.types.Scene) -> float:
 
 # =========================================================================== person indices and part labels
 
+#: Custom property (on a mesh object) marking that its materials' ``pass_index`` is its part id.
+PART_MATERIALS_PROP = "posesynth_part_materials"
+
+
+def face_values(mesh: bpy.types.Mesh, attribute: str) -> np.ndarray:
+    """(F,) int64 value of an integer attribute per face: a FACE attribute as stored, a POINT
+    attribute as the majority over the face's corners (lowest value on a tie)."""
+    attr = mesh.attributes.get(attribute)
+    if attr is None:
+        raise KeyError(f"mesh {mesh.name!r} has no attribute {attribute!r}")
+    n = len(attr.data)
+    values = np.zeros(n, dtype=np.int32)
+    attr.data.foreach_get("value", values)
+    if attr.domain == "FACE":
+        return values.astype(np.int64)
+    if attr.domain != "POINT":
+        raise ValueError(f"mesh {mesh.name!r}: attribute {attribute!r} is on the {attr.domain} domain "
+                         "(need FACE or POINT)")
+    corners = np.zeros(len(mesh.loops), dtype=np.int64)
+    mesh.loops.foreach_get("vertex_index", corners)
+    starts = np.zeros(len(mesh.polygons), dtype=np.int64)
+    mesh.polygons.foreach_get("loop_start", starts)
+    face_of_corner = np.repeat(np.arange(len(mesh.polygons)), np.diff(np.append(starts, len(corners))))
+    v = values[corners].astype(np.int64)
+    offset = v.min(initial=0)
+    votes = np.zeros((len(mesh.polygons), int(v.max(initial=0) - offset) + 1), dtype=np.int64)
+    np.add.at(votes, (face_of_corner, v - offset), 1)
+    return votes.argmax(axis=1) + offset
+
+
+def split_materials_by_part(mesh_obj: bpy.types.Object, attribute: str = "part_id") -> list[bpy.types.Material]:
+    """Give every (material, part) pair among the mesh's faces its own material, ``pass_index`` = part.
+
+    The copies keep the node trees of the originals (the image does not change); faces are
+    reassigned to them, and the mesh object is marked (:data:`PART_MATERIALS_PROP`) so that
+    the renderer reads its part labels from the Material Index pass. A face without a
+    material gets a plain default one. Do this after the appearance is final (the copies
+    do not follow later edits of the originals). Returns the new materials (the caller owns
+    them; the originals are no longer used by this mesh).
+    """
+    mesh = mesh_obj.data
+    part = face_values(mesh, attribute)
+    if part.size and (part.min() < 0 or part.max() > 32767):
+        raise ValueError(f"mesh {mesh.name!r}: attribute {attribute!r} must hold part ids in [0, 32767]")
+    slot = np.zeros(len(mesh.polygons), dtype=np.int64)
+    mesh.polygons.foreach_get("material_index", slot)
+    old = [s.material for s in mesh_obj.material_slots]
+    slot = np.clip(slot, 0, max(len(old) - 1, 0))
+    pairs, new_index = np.unique(np.stack([slot, part], axis=1), axis=0, return_inverse=True)
+    new = []
+    for s, p in pairs:
+        src = old[int(s)] if old else None
+        mat = src.copy() if src is not None else bpy.data.materials.new(f"{mesh_obj.name}_default")
+        mat.name = f"{src.name if src is not None else mesh_obj.name}_part{int(p)}"
+        mat.pass_index = int(p)
+        new.append(mat)
+    mesh.materials.clear()
+    for mat in new:
+        mesh.materials.append(mat)
+    mesh.polygons.foreach_set("material_index", np.asarray(new_index, dtype=np.int32).reshape(-1))
+    mesh.update()
+    mesh_obj[PART_MATERIALS_PROP] = True
+    return new
+
+
+def parts_in_material_index(persons: Sequence[bpy.types.Object] | None) -> bool:
+    """Whether every renderable object of ``persons`` has its part ids as material pass indices."""
+    if not persons:
+        return False
+    objs = [o for p in persons for o in _mesh_objects(p)]
+    return bool(objs) and all(bool(o.get(PART_MATERIALS_PROP, False)) for o in objs)
+
+
 
 def _mesh_objects(obj: bpy.types.Object) -> list[bpy.types.Object]:
     """The renderable objects of a person: the object itself and all its descendants."""
@@ -213,5 +294,9 @@ def _label_render_settings(scene: bpy.types.Scene, view_layer: bpy.types.ViewLay
         bpy.data.materials.remove(mat)
 
 __all__ = [
+    "PART_MATERIALS_PROP",
+    "face_values",
+    "parts_in_material_index",
     "read_exr",
+    "split_materials_by_part",
 ]

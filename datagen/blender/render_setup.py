@@ -48,7 +48,8 @@ def denoiser_available() -> bool:
 def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = False, seed: int = 0,
                  film_transparent: bool = False, tile_size: int | None = None, threads: int | None = None,
                  adaptive_sampling: bool = False, filter_width: float = 1.5, max_bounces: int | None = None,
-                 persistent_data: bool = False) -> dict[str, Any]:
+                 persistent_data: bool = False, denoise_prefilter: str = "ACCURATE",
+                 light_tree: bool | None = None) -> dict[str, Any]:
     """Make ``scene`` render with Cycles on the CPU; returns the effective settings.
 
     Args:
@@ -66,6 +67,10 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
         max_bounces: total light bounces; None leaves the scene's value.
         persistent_data: keep synced scene data between renders (faster repeated renders of
             a scene that changes little; uses more memory).
+        denoise_prefilter: OIDN's prefilter of its albedo and normal guides: ``"ACCURATE"``
+            (Blender's default), ``"FAST"`` (measured ~0.8 s less per 256² image, ~0.7 dB) or ``"NONE"``.
+        light_tree: Cycles' light tree (Blender 3.5+; ignored before); None leaves the scene's
+            value. Off is ~0.15 s faster per render with the few point lights of a dataset scene.
     """
     scene.render.engine = "CYCLES"
     cyc = scene.cycles
@@ -78,6 +83,11 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
     cyc.use_denoising = bool(denoise)
     if denoise and hasattr(cyc, "denoiser"):
         cyc.denoiser = "OPENIMAGEDENOISE"
+    if denoise_prefilter not in ("ACCURATE", "FAST", "NONE"):
+        raise ValueError(f"setup_cycles: denoise_prefilter={denoise_prefilter!r} must be ACCURATE, FAST or NONE")
+    cyc.denoising_prefilter = denoise_prefilter
+    if light_tree is not None and hasattr(cyc, "use_light_tree"):
+        cyc.use_light_tree = bool(light_tree)
     cyc.seed = int(seed)
     cyc.use_animated_seed = False
     cyc.use_adaptive_sampling = bool(adaptive_sampling)
@@ -104,7 +114,9 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
     return {"engine": "CYCLES", "device": "CPU", "samples": int(samples), "denoise": bool(denoise),
             "seed": int(seed), "film_transparent": bool(film_transparent), "filter_width": float(filter_width),
             "adaptive_sampling": bool(adaptive_sampling), "threads": threads, "tile_size": tile_size,
-            "max_bounces": int(cyc.max_bounces), "persistent_data": bool(persistent_data)}
+            "max_bounces": int(cyc.max_bounces), "persistent_data": bool(persistent_data),
+            "denoise_prefilter": denoise_prefilter,
+            "light_tree": bool(getattr(cyc, "use_light_tree", False))}
 
 
 def new_camera(scene: bpy.types.Scene, name: str = "PoseSynthCamera", clip_start: float = 0.01,

@@ -50,22 +50,15 @@ def _motion(path: str) -> mocap.Motion:
     return mocap.load(path)
 
 
-def _build_body(body: dict[str, Any]) -> bpy.types.Object:
-    """The planned body; asset bodies are scaled (in their data, not the objects) to the planned height."""
-    from datagen.blender.bodies import build_body
-
-    if body["kind"] == "mannequin":
-        return build_body("mannequin", height=float(body["height_m"]), rng=int(body["seed"]))
+def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
+    """Scale an asset body to ``height_m`` in its data (armature and meshes), not its objects."""
     from mathutils import Matrix
 
-    arm = build_body(body["kind"])
-    scale = float(body["height_m"]) / float(arm["posesynth_height"])
-    S = Matrix.Scale(scale, 4)
+    S = Matrix.Scale(float(height_m) / float(arm["posesynth_height"]), 4)
     arm.data.transform(S)
     for mesh_obj in _meshes(arm):
         mesh_obj.data.transform(S)
-    arm["posesynth_height"] = float(body["height_m"])
-    return arm
+    arm["posesynth_height"] = float(height_m)
 
 
 def _meshes(arm: bpy.types.Object) -> list[bpy.types.Object]:
@@ -183,64 +176,6 @@ def posed_joints(arm: bpy.types.Object, result: Retargeted) -> tuple[list[str], 
     return result.bone_map.positions(result.rig.bone_names, heads, tails)
 
 
-def _world(scene: bpy.types.Scene, background: dict[str, Any]) -> None:
-    world = bpy.data.worlds.new("PoseSynthWorld")
-    scene.world = world
-    compat.ensure_world_nodes(world)
-    nt = world.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputWorld")
-    bg = nt.nodes.new("ShaderNodeBackground")
-    bg.inputs["Strength"].default_value = float(background["ambient"])
-    nt.links.new(bg.outputs["Background"], out.inputs["Surface"])
-    if background.get("image"):
-        env = nt.nodes.new("ShaderNodeTexEnvironment")
-        env.image = bpy.data.images.load(background["image"], check_existing=True)
-        nt.links.new(env.outputs["Color"], bg.inputs["Color"])
-        return
-    noise = nt.nodes.new("ShaderNodeTexNoise")
-    noise.inputs["Scale"].default_value = float(background["noise_scale"])
-    ramp = nt.nodes.new("ShaderNodeValToRGB")
-    h, s, v = background["hue"], background["saturation"], background["value"]
-    ramp.color_ramp.elements[0].color = (*colorsys.hsv_to_rgb(h, s, v * 0.4), 1.0)
-    ramp.color_ramp.elements[1].color = (*colorsys.hsv_to_rgb((h + 0.1) % 1.0, s, v), 1.0)
-    nt.links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
-    nt.links.new(ramp.outputs["Color"], bg.inputs["Color"])
-
-
-def _floor(scene: bpy.types.Scene, background: dict[str, Any]) -> bpy.types.Object:
-    size = 15.0
-    mesh = bpy.data.meshes.new("PoseSynthFloor")
-    mesh.from_pydata([(-size, -size, 0), (size, -size, 0), (size, size, 0), (-size, size, 0)], [], [(0, 1, 2, 3)])
-    obj = bpy.data.objects.new("PoseSynthFloor", mesh)
-    scene.collection.objects.link(obj)
-    h, s, v = background["hue"], background["saturation"], background["value"]
-    mat = _new_material("PoseSynthFloor", colorsys.hsv_to_rgb((h + 0.5) % 1.0, s * 0.6, v * 0.7), 0.8)
-    nt = mat.node_tree
-    checker = nt.nodes.new("ShaderNodeTexChecker")
-    checker.inputs["Scale"].default_value = float(background["noise_scale"]) * 2.0
-    checker.inputs["Color1"].default_value = (*colorsys.hsv_to_rgb((h + 0.5) % 1.0, s * 0.6, v * 0.7), 1.0)
-    checker.inputs["Color2"].default_value = (*colorsys.hsv_to_rgb((h + 0.6) % 1.0, s * 0.4, v * 0.4), 1.0)
-    bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
-    nt.links.new(checker.outputs["Color"], bsdf.inputs["Base Color"])
-    mesh.materials.append(mat)
-    obj.pass_index = 0
-    return obj
-
-
-def _lights(scene: bpy.types.Scene, lights: list[dict[str, Any]], centre: np.ndarray) -> None:
-    for i, spec in enumerate(lights):
-        data = bpy.data.lights.new(f"PoseSynthLight{i}", "POINT")
-        data.energy = float(spec["power_w"])
-        data.color = blackbody_rgb(float(spec["colour_temperature_k"]))
-        data.shadow_soft_size = 0.3
-        obj = bpy.data.objects.new(f"PoseSynthLight{i}", data)
-        el, az, d = spec["elevation"], spec["azimuth"], spec["distance_m"]
-        obj.location = tuple(centre + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az),
-                                                    math.sin(el)]))
-        scene.collection.objects.link(obj)
-
-
 def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
     """The OpenCV world-to-camera of the planned rig for the posed body."""
     names, J = sample.joint_names, sample.joints_world
@@ -264,32 +199,219 @@ def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
                              np.asarray(pose["jitter_shift_m"]))
 
 
+#: Collection (not linked to any scene) holding the asset bodies a stage copies per sample.
+TEMPLATE_COLLECTION = "PoseSynthBodyTemplates"
+#: World importance map resolution for image backgrounds (procedural worlds get none: see docs/rendering.md).
+IMAGE_WORLD_MAP_RESOLUTION = 256
+
+
+class SampleStage:
+    """One Blender scene per worker, changed per sample instead of rebuilt (see docs/rendering.md).
+
+    The world, the floor, the lights and the cameras are built once and only have their
+    values changed; the body of the previous sample is removed and the next one made:
+    the mannequin from its seed (its geometry depends on it), an asset body as a copy of
+    a template built once per kind (a file import costs seconds), scaled in its data.
+    Every data block a sample created is removed before the next one (memory stays flat).
+    The labels are those of a scene built from nothing for the same plan.
+    """
+
+    def __init__(self) -> None:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        self.scene = bpy.context.scene
+        self.templates: dict[str, bpy.types.Object] = {}
+        self.cameras: dict[str, bpy.types.Object] = {}
+        self._body: list[bpy.types.ID] = []
+        self._lights: list[bpy.types.Object] = []
+        self._build_world()
+        self._build_floor()
+
+    # ----------------------------------------------------------------- persistent parts
+
+    def _build_world(self) -> None:
+        world = bpy.data.worlds.new("PoseSynthWorld")
+        self.scene.world = world
+        compat.ensure_world_nodes(world)
+        nt = world.node_tree
+        nt.nodes.clear()
+        self._world_out = nt.nodes.new("ShaderNodeOutputWorld")
+        self._world_bg = nt.nodes.new("ShaderNodeBackground")
+        nt.links.new(self._world_bg.outputs["Background"], self._world_out.inputs["Surface"])
+        self._world_noise = nt.nodes.new("ShaderNodeTexNoise")
+        self._world_ramp = nt.nodes.new("ShaderNodeValToRGB")
+        nt.links.new(self._world_noise.outputs["Fac"], self._world_ramp.inputs["Fac"])
+        self._world_env = nt.nodes.new("ShaderNodeTexEnvironment")
+
+    def _build_floor(self) -> None:
+        size = 15.0
+        mesh = bpy.data.meshes.new("PoseSynthFloor")
+        mesh.from_pydata([(-size, -size, 0), (size, -size, 0), (size, size, 0), (-size, size, 0)], [],
+                         [(0, 1, 2, 3)])
+        self.floor = bpy.data.objects.new("PoseSynthFloor", mesh)
+        self.scene.collection.objects.link(self.floor)
+        mat = _new_material("PoseSynthFloor", (0.5, 0.5, 0.5), 0.8)
+        nt = mat.node_tree
+        self._floor_checker = nt.nodes.new("ShaderNodeTexChecker")
+        bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
+        nt.links.new(self._floor_checker.outputs["Color"], bsdf.inputs["Base Color"])
+        self._floor_bsdf = bsdf
+        mesh.materials.append(mat)
+        self.floor.pass_index = 0
+
+    def camera(self, kind: str) -> bpy.types.Object:
+        """The stage's camera object of ``kind`` (made once; the renderer configures it per sample)."""
+        from datagen.blender.render_setup import new_camera
+
+        if kind not in self.cameras:
+            self.cameras[kind] = new_camera(self.scene, f"PoseSynth{kind.capitalize()}")
+        return self.cameras[kind]
+
+    def set_world(self, background: dict[str, Any]) -> None:
+        """The planned background: an image (equirectangular or plain) or procedural noise."""
+        world = self.scene.world
+        nt = world.node_tree
+        for link in list(self._world_bg.inputs["Color"].links):
+            nt.links.remove(link)
+        self._world_bg.inputs["Strength"].default_value = float(background["ambient"])
+        if background.get("image"):
+            self._world_env.image = bpy.data.images.load(background["image"], check_existing=True)
+            nt.links.new(self._world_env.outputs["Color"], self._world_bg.inputs["Color"])
+            world.cycles.sampling_method = "MANUAL"
+            world.cycles.sample_map_resolution = IMAGE_WORLD_MAP_RESOLUTION
+            return
+        self._world_env.image = None
+        # a smooth procedural background needs no importance map (measured: no loss, ~1 s per render saved)
+        world.cycles.sampling_method = "NONE"
+        self._world_noise.inputs["Scale"].default_value = float(background["noise_scale"])
+        h, s, v = background["hue"], background["saturation"], background["value"]
+        self._world_ramp.color_ramp.elements[0].color = (*colorsys.hsv_to_rgb(h, s, v * 0.4), 1.0)
+        self._world_ramp.color_ramp.elements[1].color = (*colorsys.hsv_to_rgb((h + 0.1) % 1.0, s, v), 1.0)
+        nt.links.new(self._world_ramp.outputs["Color"], self._world_bg.inputs["Color"])
+
+    def set_floor(self, background: dict[str, Any]) -> None:
+        """Show the floor (or not) with the planned colours and checker scale."""
+        self.floor.hide_render = not background["floor"]
+        h, s, v = background["hue"], background["saturation"], background["value"]
+        colour1 = (*colorsys.hsv_to_rgb((h + 0.5) % 1.0, s * 0.6, v * 0.7), 1.0)
+        self._floor_bsdf.inputs["Base Color"].default_value = colour1
+        self._floor_checker.inputs["Scale"].default_value = float(background["noise_scale"]) * 2.0
+        self._floor_checker.inputs["Color1"].default_value = colour1
+        self._floor_checker.inputs["Color2"].default_value = (*colorsys.hsv_to_rgb((h + 0.6) % 1.0, s * 0.4,
+                                                                                   v * 0.4), 1.0)
+
+    def set_lights(self, lights: list[dict[str, Any]], centre: np.ndarray) -> None:
+        """Point lights as planned, placed around ``centre`` (world metres); unused ones are hidden."""
+        while len(self._lights) < len(lights):
+            i = len(self._lights)
+            obj = bpy.data.objects.new(f"PoseSynthLight{i}", bpy.data.lights.new(f"PoseSynthLight{i}", "POINT"))
+            obj.data.shadow_soft_size = 0.3
+            self.scene.collection.objects.link(obj)
+            self._lights.append(obj)
+        for i, obj in enumerate(self._lights):
+            obj.hide_render = i >= len(lights)
+            if i >= len(lights):
+                continue
+            spec = lights[i]
+            obj.data.energy = float(spec["power_w"])
+            obj.data.color = blackbody_rgb(float(spec["colour_temperature_k"]))
+            el, az, d = spec["elevation"], spec["azimuth"], spec["distance_m"]
+            obj.location = tuple(centre + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az),
+                                                        math.sin(el)]))
+
+    # ----------------------------------------------------------------- the body
+
+    def _template(self, kind: str) -> bpy.types.Object:
+        """The asset body of ``kind`` as built from its files, with part ids, outside every scene."""
+        from datagen.blender.bodies import build_body
+
+        if kind not in self.templates:
+            coll = bpy.data.collections.get(TEMPLATE_COLLECTION) or bpy.data.collections.new(TEMPLATE_COLLECTION)
+            coll.use_fake_user = True
+            arm = build_body(kind, collection=coll)
+            meshes = _meshes(arm)
+            ensure_part_ids(arm, load_bone_map(str(arm[BONE_MAP_PROP])), meshes)
+            for obj in [arm, *meshes]:  # the importers may link to the scene as well
+                for c in list(obj.users_collection):
+                    if c != coll:
+                        c.objects.unlink(obj)
+            self.templates[kind] = arm
+        return self.templates[kind]
+
+    def _copy_template(self, kind: str) -> bpy.types.Object:
+        template = self._template(kind)
+        arm = template.copy()
+        arm.data = template.data.copy()
+        self.scene.collection.objects.link(arm)
+        for src in _meshes(template):
+            obj = src.copy()
+            obj.data = src.data.copy()
+            for slot in obj.material_slots:  # the appearance edits materials: never the template's
+                if slot.material is not None:
+                    slot.material = slot.material.copy()
+            if obj.parent == template:
+                obj.parent = arm
+            for mod in obj.modifiers:
+                if mod.type == "ARMATURE" and mod.object == template:
+                    mod.object = arm
+            self.scene.collection.objects.link(obj)
+        return arm
+
+    def clear_body(self) -> None:
+        """Remove the current body and every data block it used that nothing else uses."""
+        if self._body:
+            bpy.data.batch_remove([i for i in self._body if i is not None])
+            self._body = []
+        for coll in (bpy.data.meshes, bpy.data.armatures, bpy.data.materials, bpy.data.images,
+                     bpy.data.node_groups, bpy.data.textures):
+            orphans = [i for i in coll if i.users == 0 and not i.use_fake_user]
+            if orphans:
+                bpy.data.batch_remove(orphans)
+
+    def _new_body(self, body: dict[str, Any]) -> bpy.types.Object:
+        from datagen.blender.bodies import build_body
+
+        if body["kind"] == "mannequin":
+            return build_body("mannequin", height=float(body["height_m"]), rng=int(body["seed"]))
+        arm = self._copy_template(body["kind"])
+        _scale_body(arm, float(body["height_m"]))
+        return arm
+
+    # ----------------------------------------------------------------- a sample
+
+    def build(self, plan: dict[str, Any]) -> SampleScene:
+        """The scene of ``plan``: the posed, dressed body, lights, world and floor."""
+        from datagen.blender.render_passes import split_materials_by_part
+
+        self.clear_body()
+        arm = self._new_body(plan["body"])
+        meshes = _meshes(arm)
+        self._body = [arm, arm.data, *meshes, *(m.data for m in meshes)]
+        bone_map = load_bone_map(str(arm[BONE_MAP_PROP]))
+        missing = [j for j in mocap.canonical_joints() if j not in bone_map.terms]
+        if missing:
+            raise ValueError(f"body {plan['body']['kind']!r} does not realise the canonical joints {missing}; "
+                             "dataset labels need all of them (choose another body.kinds)")
+        ensure_part_ids(arm, bone_map, meshes)
+        for m in meshes:
+            m.pass_index = PERSON_PASS_INDEX
+        apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]))
+        for m in meshes:  # part labels from the beauty render's Material Index pass
+            split_materials_by_part(m)
+        motion = _motion(plan["clip"])
+        # retarget a window of the clip around the frame (the foot-contact correction looks at
+        # neighbouring frames; the whole clip would cost more and change nothing visible)
+        window = round(RETARGET_WINDOW_S * motion.fps)
+        start = max(0, int(plan["frame"]) - window)
+        result = retarget(motion.slice(start, int(plan["frame"]) + window + 1), read_rig(arm), bone_map)
+        frame = int(plan["frame"]) - start
+        pose_frame(arm, result, frame)
+        names, joints = posed_joints(arm, result)
+        self.set_world(plan["background"])
+        self.set_floor(plan["background"])
+        self.set_lights(plan["lights"], joints[names.index("pelvis")])
+        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints)
+
+
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:
-    """A fresh scene for ``plan``: the posed, dressed body, lights, world and floor."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    arm = _build_body(plan["body"])
-    meshes = _meshes(arm)
-    bone_map = load_bone_map(str(arm[BONE_MAP_PROP]))
-    missing = [j for j in mocap.canonical_joints() if j not in bone_map.terms]
-    if missing:
-        raise ValueError(f"body {plan['body']['kind']!r} does not realise the canonical joints {missing}; "
-                         "dataset labels need all of them (choose another body.kinds)")
-    ensure_part_ids(arm, bone_map, meshes)
-    for m in meshes:
-        m.pass_index = PERSON_PASS_INDEX
-    apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]))
-    motion = _motion(plan["clip"])
-    # retarget a window of the clip around the frame (the foot-contact correction looks at
-    # neighbouring frames; the whole clip would cost more and change nothing visible)
-    window = round(RETARGET_WINDOW_S * motion.fps)
-    start = max(0, int(plan["frame"]) - window)
-    result = retarget(motion.slice(start, int(plan["frame"]) + window + 1), read_rig(arm), bone_map)
-    frame = int(plan["frame"]) - start
-    pose_frame(arm, result, frame)
-    names, joints = posed_joints(arm, result)
-    _world(scene, plan["background"])
-    if plan["background"]["floor"]:
-        _floor(scene, plan["background"])
-    _lights(scene, plan["lights"], joints[names.index("pelvis")])
-    return SampleScene(scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints)
+    """A fresh scene for ``plan`` (a new :class:`SampleStage`; workers keep one stage for all samples)."""
+    return SampleStage().build(plan)

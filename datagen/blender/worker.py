@@ -1,8 +1,9 @@
 """Render and write dataset samples inside Blender (a bpy wheel or ``blender -b``).
 
-:func:`render_sample` turns one plan into files; :func:`run_indices` does a list of
-indices with resume (samples whose label exists are skipped), reporting progress
-through a callback. Timings separate the pure Cycles render from everything else.
+:func:`render_sample` turns one plan into files on a :class:`SampleStage` (one Blender
+scene per worker, changed per sample); :func:`run_indices` does a list of indices with
+resume (samples whose label exists are skipped), reporting progress through a callback.
+Timings separate the scene changes, the pure Cycles render call and everything else.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 
 from datagen.blender.render import render_camera
 from datagen.blender.render_setup import setup_cycles
-from datagen.blender.scene import build_sample_scene, camera_pose
+from datagen.blender.scene import SampleStage, camera_pose
 from datagen.core import cameras
 from datagen.core.paths import data_dir
 from datagen.dataset import parts
@@ -34,17 +35,25 @@ def _relative_to_data(path: str) -> str:
         return str(path)
 
 
-def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path) -> dict[str, float]:
-    """Build, render and write one sample; return its timings (seconds)."""
+#: Render settings every dataset sample uses besides the config's (measured in docs/rendering.md).
+DATASET_RENDER_SETTINGS = {"denoise_prefilter": "FAST", "light_tree": False}
+
+
+def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path,
+                  stage: SampleStage | None = None) -> dict[str, float]:
+    """Build, render and write one sample (on ``stage``, else a fresh one); return its timings (seconds)."""
     t0 = time.perf_counter()
-    sample = build_sample_scene(plan)
+    stage = stage or SampleStage()
+    sample = stage.build(plan)
     scene = sample.scene
     r = cfg["render"]
-    setup_cycles(scene, samples=int(r["samples"]), denoise=bool(r["denoise"]), seed=int(plan["seed"] % (1 << 31)))
+    setup_cycles(scene, samples=int(r["samples"]), denoise=bool(r["denoise"]), seed=int(plan["seed"] % (1 << 31)),
+                 **DATASET_RENDER_SETTINGS)
     model = cameras.from_dict(plan["camera"])
     world_to_camera = camera_pose(plan, sample)
     t_build = time.perf_counter()
-    out = render_camera(scene, world_to_camera, model, persons=sample.meshes,
+    camera = stage.camera("pinhole" if isinstance(model, cameras.Pinhole) else "fisheye")
+    out = render_camera(scene, world_to_camera, model, camera=camera, persons=sample.meshes,
                         ray_distance=bool(r["depth_ray_distance"]),
                         passes=("rgb", "depth", "mask", "parts"), supersample=float(r["supersample"]))
     t_render = time.perf_counter()
@@ -81,11 +90,13 @@ def run_indices(cfg: dict[str, Any], out_dir: Path, seed: int, indices: Sequence
     clips = resolve_clips(cfg)
     done = set(dataset_io.existing_ids(out_dir, valid_only=True))
     timings = []
+    stage = None
     for index in indices:
         plan = plan_sample(cfg, clips, seed, index)
         if plan["id"] in done:
             continue
-        t = render_sample(cfg, plan, out_dir)
+        stage = stage or SampleStage()
+        t = render_sample(cfg, plan, out_dir, stage)
         timings.append(t)
         if progress is not None:
             progress(index, t)

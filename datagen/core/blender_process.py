@@ -12,9 +12,12 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import sysconfig
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TextIO
 
 from datagen.core.paths import REPO_ROOT
 
@@ -67,3 +70,33 @@ def run_blender(script: str | Path, args: Sequence[str] = (), *, timeout: float 
     cmd = blender_command(script, args, blender)
     return subprocess.run(cmd, env=blender_env(), cwd=str(REPO_ROOT), timeout=timeout, text=True,
                           capture_output=capture, check=False)
+
+
+@contextmanager
+def redirect_output(log_path: str | Path) -> Iterator[TextIO]:
+    """Send everything written to file descriptors 1 and 2 (Blender's C code included) to ``log_path``.
+
+    Blender prints a line per written file, per tile and per warning straight to the
+    process's stdout/stderr; inside this context those go to the log (appended). Yields a
+    text stream on the terminal's original stderr, for the progress bar and the messages
+    that matter. Everything is restored on exit, also after an exception.
+    """
+    log_path = Path(log_path)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
+    terminal = os.fdopen(os.dup(saved[2]), "w", buffering=1)
+    log_fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    try:
+        for fd in (1, 2):
+            os.dup2(log_fd, fd)
+        yield terminal
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        for fd, orig in saved.items():
+            os.dup2(orig, fd)
+            os.close(orig)
+        os.close(log_fd)
+        terminal.close()

@@ -20,6 +20,10 @@ Facts encoded here (checked on 3.4.1, 4.2.23 and 5.0.1 unless noted):
   there); before, ``use_nodes = True`` creates it.
 * Image settings have a ``media_type`` that must be set before ``file_format`` for
   multilayer EXR in 5.0.
+* Cycles' GPU devices are listed by the add-on's preferences: ``refresh_devices()``
+  then ``get_devices_for_type(TYPE)`` on 3.4, 4.2 and 5.0 (``get_devices()`` is deprecated
+  from 4.x); ``compute_device_type`` only accepts the backends this build has
+  (no METAL on Linux: TypeError).
 """
 
 from __future__ import annotations
@@ -191,3 +195,46 @@ def set_image_format(image_settings: Any, file_format: str, **settings: Any) -> 
     image_settings.file_format = file_format
     for name, value in settings.items():
         setattr(image_settings, name, value)
+
+
+# --------------------------------------------------------------------------- render devices
+
+#: Cycles GPU backends in the order ``auto`` tries them.
+GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "ONEAPI", "METAL")
+
+
+def _cycles_preferences() -> Any:
+    addon = bpy.context.preferences.addons.get("cycles")
+    return None if addon is None else addon.preferences
+
+
+def cycles_gpu_devices(backends: tuple[str, ...] = GPU_BACKENDS) -> tuple[str | None, list[str]]:
+    """The first of ``backends`` for which Cycles finds a GPU: (backend, device names), or (None, [])."""
+    prefs = _cycles_preferences()
+    if prefs is None:
+        return None, []
+    for backend in backends:
+        try:
+            prefs.compute_device_type = backend
+        except TypeError:  # not built into this Blender
+            continue
+        prefs.refresh_devices()
+        gpus = [d for d in prefs.get_devices_for_type(backend) if d.type == backend]
+        if gpus:
+            return backend, [d.name for d in gpus]
+    prefs.compute_device_type = "NONE"
+    return None, []
+
+
+def use_cycles_gpu(scene: bpy.types.Scene, backend: str) -> list[str]:
+    """Render ``scene`` on every GPU of ``backend`` (only those; CPU devices off); returns their names."""
+    prefs = _cycles_preferences()
+    prefs.compute_device_type = backend
+    prefs.refresh_devices()
+    names = []
+    for dev in prefs.get_devices_for_type(backend):
+        dev.use = dev.type == backend
+        if dev.use:
+            names.append(dev.name)
+    scene.cycles.device = "GPU"
+    return names

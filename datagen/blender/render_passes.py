@@ -197,9 +197,9 @@ def split_materials_by_part(mesh_obj: bpy.types.Object, attribute: str = "part_i
     mesh.polygons.foreach_get("material_index", slot)
     old = [s.material for s in mesh_obj.material_slots]
     slot = np.clip(slot, 0, max(len(old) - 1, 0))
-    pairs, new_index = np.unique(np.stack([slot, part], axis=1), axis=0, return_inverse=True)
+    keys, new_index = np.unique(slot * 65536 + part, return_inverse=True)
     new = []
-    for s, p in pairs:
+    for s, p in zip(keys // 65536, keys % 65536, strict=True):
         src = old[int(s)] if old else None
         mat = src.copy() if src is not None else bpy.data.materials.new(f"{mesh_obj.name}_default")
         mat.name = f"{src.name if src is not None else mesh_obj.name}_part{int(p)}"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from contextlib import suppress
+from dataclasses import dataclass, field
 from typing import Any
 
 import bpy
@@ -33,6 +34,59 @@ _SOCKETS = {
 }
 
 
+# =========================================================================== render device
+
+
+class RenderDeviceError(ValueError):
+    """``render.device = "gpu"`` (or a named backend) and Cycles finds no such GPU."""
+
+
+@dataclass(frozen=True)
+class RenderDevice:
+    """Where Cycles renders: ``device`` "CPU" or "GPU", the GPU ``backend`` and device names."""
+
+    device: str = "CPU"
+    backend: str | None = None
+    names: tuple[str, ...] = field(default_factory=tuple)
+    requested: str = "cpu"
+
+    def describe(self) -> str:
+        """One line for the progress output, e.g. ``GPU (OPTIX: NVIDIA H100)`` or ``CPU``."""
+        if self.device == "GPU":
+            return f"GPU ({self.backend}: {', '.join(self.names)})"
+        return "CPU (auto: Cycles found no GPU)" if self.requested == "auto" else "CPU"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The manifest's record of it."""
+        return {"device": self.device, "backend": self.backend, "names": list(self.names),
+                "requested": self.requested}
+
+
+def resolve_device(requested: str = "auto", backend: str = "") -> RenderDevice:
+    """Pick the render device: ``"cpu"``, ``"gpu"`` (RenderDeviceError without one) or ``"auto"``.
+
+    ``backend`` restricts the GPU search to one of :data:`datagen.blender.compat.GPU_BACKENDS`
+    ("" = any, tried in that order). Probing costs a fraction of a second: do it once per worker.
+    """
+    requested = requested.lower()
+    if requested not in ("auto", "cpu", "gpu"):
+        raise ValueError(f"render.device must be auto, cpu or gpu, got {requested!r}")
+    backend = backend.upper()
+    if backend and backend not in compat.GPU_BACKENDS:
+        raise ValueError(f"render.gpu_backend must be one of {', '.join(compat.GPU_BACKENDS)} or empty, "
+                         f"got {backend!r}")
+    if requested == "cpu":
+        return RenderDevice(requested="cpu")
+    found, names = compat.cycles_gpu_devices((backend,) if backend else compat.GPU_BACKENDS)
+    if found is None:
+        if requested == "gpu":
+            which = backend or "/".join(compat.GPU_BACKENDS)
+            raise RenderDeviceError(f"render.device = \"gpu\": Cycles in Blender {compat.version_string()} "
+                                    f"finds no {which} GPU on this machine (use \"auto\" or \"cpu\")")
+        return RenderDevice(requested="auto")
+    return RenderDevice("GPU", found, tuple(names), requested)
+
+
 # =========================================================================== scene and camera setup
 
 
@@ -49,8 +103,9 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
                  film_transparent: bool = False, tile_size: int | None = None, threads: int | None = None,
                  adaptive_sampling: bool = False, filter_width: float = 1.5, max_bounces: int | None = None,
                  persistent_data: bool = False, denoise_prefilter: str = "ACCURATE",
-                 light_tree: bool | None = None) -> dict[str, Any]:
-    """Make ``scene`` render with Cycles on the CPU; returns the effective settings.
+                 light_tree: bool | None = None, device: RenderDevice | None = None,
+                 denoise_quality: str = "HIGH") -> dict[str, Any]:
+    """Make ``scene`` render with Cycles (on the CPU unless ``device`` says otherwise); returns the settings.
 
     Args:
         samples: samples per pixel.
@@ -71,10 +126,17 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
             (Blender's default), ``"FAST"`` (measured ~0.8 s less per 256² image, ~0.7 dB) or ``"NONE"``.
         light_tree: Cycles' light tree (Blender 3.5+; ignored before); None leaves the scene's
             value. Off is ~0.15 s faster per render with the few point lights of a dataset scene.
+        device: from :func:`resolve_device` (None: the CPU).
+        denoise_quality: OIDN's ``"HIGH"`` (default), ``"BALANCED"`` or ``"FAST"`` (Blender 4.1+;
+            ignored before): FAST measured ~0.06 s less per 256² image for ~0.1 dB.
     """
     scene.render.engine = "CYCLES"
     cyc = scene.cycles
-    cyc.device = "CPU"
+    device = device or RenderDevice()
+    if device.device == "GPU":
+        compat.use_cycles_gpu(scene, str(device.backend))
+    else:
+        cyc.device = "CPU"
     cyc.samples = int(samples)
     if denoise and not denoiser_available():
         warnings.warn(f"Blender {compat.version_string()}: Cycles was built without OpenImageDenoise; "
@@ -86,6 +148,10 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
     if denoise_prefilter not in ("ACCURATE", "FAST", "NONE"):
         raise ValueError(f"setup_cycles: denoise_prefilter={denoise_prefilter!r} must be ACCURATE, FAST or NONE")
     cyc.denoising_prefilter = denoise_prefilter
+    if denoise_quality not in ("HIGH", "BALANCED", "FAST"):
+        raise ValueError(f"setup_cycles: denoise_quality={denoise_quality!r} must be HIGH, BALANCED or FAST")
+    if hasattr(cyc, "denoising_quality"):
+        cyc.denoising_quality = denoise_quality
     if light_tree is not None and hasattr(cyc, "use_light_tree"):
         cyc.use_light_tree = bool(light_tree)
     cyc.seed = int(seed)
@@ -111,11 +177,12 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
         scene.view_settings.look = "None"
     scene.view_settings.exposure = 0.0
     scene.view_settings.gamma = 1.0
-    return {"engine": "CYCLES", "device": "CPU", "samples": int(samples), "denoise": bool(denoise),
+    return {"engine": "CYCLES", "device": device.device, "gpu_backend": device.backend, "samples": int(samples),
+            "denoise": bool(denoise),
             "seed": int(seed), "film_transparent": bool(film_transparent), "filter_width": float(filter_width),
             "adaptive_sampling": bool(adaptive_sampling), "threads": threads, "tile_size": tile_size,
             "max_bounces": int(cyc.max_bounces), "persistent_data": bool(persistent_data),
-            "denoise_prefilter": denoise_prefilter,
+            "denoise_prefilter": denoise_prefilter, "denoise_quality": denoise_quality,
             "light_tree": bool(getattr(cyc, "use_light_tree", False))}
 
 
@@ -184,9 +251,12 @@ def configure_camera(scene: bpy.types.Scene, camera: bpy.types.Object, model: Ca
 __all__ = [
     "ALL_PASSES",
     "DEFAULT_PASSES",
+    "RenderDevice",
+    "RenderDeviceError",
     "configure_camera",
     "denoiser_available",
     "native_camera",
     "new_camera",
+    "resolve_device",
     "setup_cycles",
 ]

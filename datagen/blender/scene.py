@@ -11,7 +11,6 @@ from __future__ import annotations
 import colorsys
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import bpy
@@ -23,8 +22,9 @@ from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, load_bone_map
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
+from datagen.dataset.sampling import load_motion
 from datagen.render.conversions import blackbody_rgb
-from datagen.retarget.transfer import Retargeted, retarget
+from datagen.retarget.transfer import Retargeted, matrices_to_quaternions, retarget
 
 PERSON_PASS_INDEX = 1
 #: Seconds of motion on each side of a sample's frame that are retargeted with it.
@@ -43,11 +43,6 @@ class SampleScene:
     frame: int
     joint_names: list[str]
     joints_world: np.ndarray
-
-
-@lru_cache(maxsize=8)
-def _motion(path: str) -> mocap.Motion:
-    return mocap.load(path)
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -158,7 +153,7 @@ def _clothing_texture(mat: bpy.types.Material, rng: np.random.Generator) -> None
 
 def pose_frame(arm: bpy.types.Object, result: Retargeted, frame: int) -> None:
     """Set the armature's pose to frame ``frame`` of a retarget (no keyframes)."""
-    q = result.quaternions()[frame]
+    q = matrices_to_quaternions(result.local_rotations[frame])  # this frame only (the sign does not matter)
     for b, name in enumerate(result.rig.bone_names):
         pb = arm.pose.bones[name]
         pb.rotation_mode = "QUATERNION"
@@ -397,7 +392,7 @@ class SampleStage:
         apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]))
         for m in meshes:  # part labels from the beauty render's Material Index pass
             split_materials_by_part(m)
-        motion = _motion(plan["clip"])
+        motion = load_motion(plan["clip"])
         # retarget a window of the clip around the frame (the foot-contact correction looks at
         # neighbouring frames; the whole clip would cost more and change nothing visible)
         window = round(RETARGET_WINDOW_S * motion.fps)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from datagen.blender.render import render_camera
-from datagen.blender.render_setup import setup_cycles
+from datagen.blender.render_setup import RenderDevice, resolve_device, setup_cycles
 from datagen.blender.scene import SampleStage, camera_pose
 from datagen.core import cameras
 from datagen.core.paths import data_dir
@@ -24,7 +24,7 @@ from datagen.dataset import parts
 from datagen.dataset import reader as dataset_io
 from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
-from datagen.dataset.sampling import plan_sample, resolve_clips
+from datagen.dataset.sampling import plan_sample, resolve_clips, sample_id
 from datagen.dataset.writer import write_sample
 
 
@@ -36,19 +36,20 @@ def _relative_to_data(path: str) -> str:
 
 
 #: Render settings every dataset sample uses besides the config's (measured in docs/rendering.md).
-DATASET_RENDER_SETTINGS = {"denoise_prefilter": "FAST", "light_tree": False}
+DATASET_RENDER_SETTINGS = {"denoise_prefilter": "FAST", "denoise_quality": "FAST", "light_tree": False}
 
 
 def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path,
-                  stage: SampleStage | None = None) -> dict[str, float]:
-    """Build, render and write one sample (on ``stage``, else a fresh one); return its timings (seconds)."""
+                  stage: SampleStage | None = None, device: RenderDevice | None = None) -> dict[str, float]:
+    """Build, render and write one sample (on ``stage``, else a fresh one; on ``device``, else the CPU);
+    return its timings (seconds)."""
     t0 = time.perf_counter()
     stage = stage or SampleStage()
     sample = stage.build(plan)
     scene = sample.scene
     r = cfg["render"]
     setup_cycles(scene, samples=int(r["samples"]), denoise=bool(r["denoise"]), seed=int(plan["seed"] % (1 << 31)),
-                 **DATASET_RENDER_SETTINGS)
+                 device=device, **DATASET_RENDER_SETTINGS)
     model = cameras.from_dict(plan["camera"])
     world_to_camera = camera_pose(plan, sample)
     t_build = time.perf_counter()
@@ -84,19 +85,23 @@ def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path,
 
 
 def run_indices(cfg: dict[str, Any], out_dir: Path, seed: int, indices: Sequence[int],
-                progress: Callable[[int, dict[str, float]], None] | None = None) -> list[dict[str, float]]:
-    """Render every index whose label does not exist yet; returns the timings of those rendered."""
+                progress: Callable[[int, dict[str, float]], None] | None = None,
+                device: RenderDevice | None = None) -> list[dict[str, float]]:
+    """Render every index whose label does not exist yet (on ``device``: from the config when None);
+    returns the timings of those rendered."""
+    if device is None:
+        device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
     out_dir = Path(out_dir)
     clips = resolve_clips(cfg)
     done = set(dataset_io.existing_ids(out_dir, valid_only=True))
     timings = []
     stage = None
-    for index in indices:
-        plan = plan_sample(cfg, clips, seed, index)
-        if plan["id"] in done:
-            continue
+    # grouped by clip: each motion file is parsed about twice per worker, not once per sample
+    plans = [plan_sample(cfg, clips, seed, index) for index in indices if sample_id(index) not in done]
+    for plan in sorted(plans, key=lambda p: (p["clip"], p["index"])):
+        index = plan["index"]
         stage = stage or SampleStage()
-        t = render_sample(cfg, plan, out_dir, stage)
+        t = render_sample(cfg, plan, out_dir, stage, device)
         timings.append(t)
         if progress is not None:
             progress(index, t)

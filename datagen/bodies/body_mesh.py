@@ -117,18 +117,15 @@ def _loft(origin: np.ndarray, axis: np.ndarray, side: np.ndarray, stations: np.n
     verts = np.vstack([pole0[None], ring_pts.reshape(-1, 3), pole1[None]])
     s_vals = np.concatenate([[st[0, 0] - cap0], np.repeat(rs, n_around), [st[-1, 0] + cap1]])
 
-    def idx(i: int, j: int) -> int:
-        return 1 + i * n_around + (j % n_around)
-
-    faces: list[tuple[int, ...]] = []
-    for j in range(n_around):
-        faces.append((0, idx(0, j + 1), idx(0, j)))
-    for i in range(n_r - 1):
-        for j in range(n_around):
-            faces.append((idx(i, j), idx(i, j + 1), idx(i + 1, j + 1), idx(i + 1, j)))
+    j = np.arange(n_around)
+    j1 = (j + 1) % n_around
+    ring = 1 + np.arange(n_r)[:, None] * n_around  # index of (ring i, column 0)
+    first = np.stack([np.zeros(n_around, dtype=np.int64), 1 + j1, 1 + j], axis=1)
+    quads = np.stack([ring[:-1] + j, ring[:-1] + j1, ring[1:] + j1, ring[1:] + j], axis=-1).reshape(-1, 4)
     last = len(verts) - 1
-    for j in range(n_around):
-        faces.append((idx(n_r - 1, j), idx(n_r - 1, j + 1), last))
+    end = np.stack([ring[-1] + j, ring[-1] + j1, np.full(n_around, last)], axis=1)
+    faces: list[tuple[int, ...]] = [*map(tuple, first.tolist()), *map(tuple, quads.tolist()),
+                                    *map(tuple, end.tolist())]
     return _Shell(verts, faces, s_vals)
 
 
@@ -278,7 +275,10 @@ def _torso_part(body: BodyModel, spacing: float, n: Callable[[int], int]) -> _Pa
     for bone, side in (("LeftUpLeg", left), ("RightUpLeg", ~left)):
         w_torso[bone] = w_torso.get(bone, 0.0) + np.where(side, f_leg, 0.0)
     torso_part = _part("torso", torso, w_torso, "upper_clothing")
-    face_z = np.array([torso.vertices[list(fc), 2].mean() for fc in torso.faces])
+    face_z = np.empty(len(torso.faces))
+    for n in {len(fc) for fc in torso.faces}:  # the mean height of each face's corners, by corner count
+        rows = [k for k, fc in enumerate(torso.faces) if len(fc) == n]
+        face_z[rows] = torso.vertices[np.array([torso.faces[k] for k in rows]), 2].mean(axis=1)
     torso_part.materials[face_z < lm["waist"]] = MATERIAL_GROUPS.index("lower_clothing")
     return torso_part
 
@@ -401,7 +401,7 @@ def _assemble(parts: list[_Part]) -> BodyMesh:
     for p in parts:
         nv = len(p.shell.vertices)
         verts.append(p.shell.vertices)
-        faces.extend(tuple(i + offset for i in fc) for fc in p.shell.faces)
+        faces.extend(tuple(map(offset.__add__, fc)) for fc in p.shell.faces)
         pids.append(np.full(nv, PART_IDS[p.name], dtype=np.int32))
         mats.append(p.materials)
         W = np.zeros((nv, len(JOINT_NAMES)))

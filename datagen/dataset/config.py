@@ -31,6 +31,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "denoise": True,
         "supersample": 1.5,           # fisheye: equidistant render size / target size
         "depth_ray_distance": False,  # also write ray distance next to camera z
+        "device": "auto",             # auto (a GPU when Cycles finds one, else the CPU) | cpu | gpu
+        "gpu_backend": "",            # OPTIX | CUDA | HIP | ONEAPI | METAL; "" = the first one found
     },
     "camera": {
         "rig": "external",            # external | egocentric
@@ -113,6 +115,12 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
             raise ConfigError(f"{path}: render.{key} must be an integer in [1, 8192], got {r[key]!r}")
     if not isinstance(r["supersample"], (int, float)) or not 1.0 <= r["supersample"] <= 4.0:
         raise ConfigError(f"{path}: render.supersample must be in [1, 4], got {r['supersample']!r}")
+    if r["device"] not in ("auto", "cpu", "gpu"):
+        raise ConfigError(f"{path}: render.device must be 'auto', 'cpu' or 'gpu', got {r['device']!r}")
+    backends = ("OPTIX", "CUDA", "HIP", "ONEAPI", "METAL")
+    if not isinstance(r["gpu_backend"], str) or (r["gpu_backend"] and r["gpu_backend"].upper() not in backends):
+        raise ConfigError(f"{path}: render.gpu_backend must be one of {', '.join(backends)} or \"\", "
+                          f"got {r['gpu_backend']!r}")
     if c["rig"] not in ("external", "egocentric"):
         raise ConfigError(f"{path}: camera.rig must be 'external' or 'egocentric', got {c['rig']!r}")
     models = ("pinhole", "kannala_brandt", "equidistant", "calibration")
@@ -158,6 +166,19 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
     return cfg
+
+
+#: Keys that say where a dataset is rendered, not what it holds: a resume may change them.
+RUNTIME_KEYS = {"render": ("device", "gpu_backend")}
+
+
+def content_config(cfg: dict[str, Any]) -> dict[str, Any]:
+    """``cfg`` without :data:`RUNTIME_KEYS` (what must match when a dataset is resumed)."""
+    out = copy.deepcopy(cfg)
+    for section, keys in RUNTIME_KEYS.items():
+        for key in keys:
+            out.get(section, {}).pop(key, None)
+    return out
 
 
 def resolve_path(name_or_path: str | Path) -> Path:

@@ -13,6 +13,11 @@ Where the rendering runs:
 * ``backend="local"`` from a Python without bpy: in one Blender binary process;
 * ``backend="ray"``: one Ray task per shard, each running its shard in a fresh Blender
   process (memory cannot grow over a long run); a failed task is retried and resumes.
+
+What the terminal shows (:mod:`datagen.dataset.console`): the path of Blender's log (one per
+shard, in ``OUT/logs/``, where all of Blender's own output goes), the render device, one
+progress bar over all the samples of the run (counted from the labels on disk when other
+processes render), each distinct warning once, and the summary.
 """
 
 from __future__ import annotations
@@ -21,16 +26,18 @@ import importlib.util
 import json
 import os
 import shutil
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from datagen.core.blender_process import blender_command, blender_env
+from datagen.core.blender_process import blender_command, blender_env, redirect_output
 from datagen.core.paths import REPO_ROOT
+from datagen.dataset import console
 from datagen.dataset import reader as dataset_io
-from datagen.dataset.config import load_config
+from datagen.dataset.config import content_config, load_config
 from datagen.dataset.layout import remove_temp_files
 from datagen.dataset.sampling import resolve_clips
 from datagen.dataset.writer import make_manifest, write_manifest
@@ -40,6 +47,10 @@ ENTRY = REPO_ROOT / "datagen" / "__main__.py"
 
 class GenerateError(RuntimeError):
     """Generation cannot start or a shard failed; the message says which and why."""
+
+
+class WorkerInputError(GenerateError, ValueError):
+    """A worker process refused its input before rendering (bad config, no GPU for ``render.device = "gpu"``)."""
 
 
 def shard_indices(num: int, shard: tuple[int, int] = (0, 1)) -> list[int]:
@@ -78,7 +89,7 @@ def prepare(config: str | Path, out: Path, num: int, seed: int) -> dict[str, Any
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         old = dataset_io.read_manifest(out)
-        if old["config"] != json.loads(json.dumps(cfg)) or old["seed"] != seed:
+        if content_config(old["config"]) != content_config(json.loads(json.dumps(cfg))) or old["seed"] != seed:
             raise GenerateError(f"{manifest_path}: this directory holds a dataset made with another config or "
                                 "seed; use a new --out (or delete it) instead of mixing datasets")
         if old["num_samples"] != num:
@@ -101,43 +112,47 @@ def _blender_version() -> str:
     return "Blender binary (found at run time)"
 
 
-class Progress:
-    """A tqdm bar on a terminal, a progress line every few samples otherwise."""
-
-    def __init__(self, total: int, done: int, label: str) -> None:
-        self.total, self.count, self.start = total, done, time.time()
-        self.tty = sys.stderr.isatty()
-        self.label = label
-        self.bar = None
-        if self.tty:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=done, desc=label, unit="img", dynamic_ncols=True)
-
-    def update(self, n: int = 1) -> None:
-        self.count += n
-        if self.bar is not None:
-            self.bar.update(n)
-        elif self.count == self.total or self.count % 10 == 0:
-            rate = self.count / max(time.time() - self.start, 1e-9)
-            print(f"[{self.label}] {self.count}/{self.total} samples ({rate:.2f}/s)", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+def _done(out: Path, ids: set[str]) -> int:
+    return len(set(dataset_io.existing_ids(out, valid_only=True)) & ids)
 
 
-def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Sequence[int]) -> int:
-    """Render ``indices`` in this process (needs bpy); returns how many were rendered."""
+def _ids(indices: Sequence[int]) -> set[str]:
+    return {f"{i:08d}" for i in indices}
+
+
+def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Sequence[int],
+                         shard: tuple[int, int] = (0, 1)) -> int:
+    """Render ``indices`` in this process (needs bpy); returns how many were rendered.
+
+    Blender's output goes to the shard's log; the terminal gets the progress bar, the device
+    and each warning once. The shard's status file records the device, warnings and errors.
+    """
+    from datagen.blender.render_setup import resolve_device
     from datagen.blender.worker import run_indices
 
     remove_temp_files(out)
-    done = len(set(dataset_io.existing_ids(out, valid_only=True)) & {f"{i:08d}" for i in indices})
-    progress = Progress(len(indices), done, out.name)
-    try:
-        return len(run_indices(cfg, out, seed, indices, progress=lambda i, t: progress.update()))
-    finally:
-        progress.close()
+    log = console.log_path(out, shard)
+    print(f"Blender log: {log}", file=sys.stderr, flush=True)
+    done = _done(out, _ids(indices))
+    with redirect_output(log) as terminal:
+        progress = console.Progress(len(indices), done, out.name, stream=terminal)
+        try:
+            with console.warnings_once(progress.message) as seen:
+                try:
+                    device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
+                except ValueError as exc:
+                    console.write_status(out, shard, error=str(exc), warnings=list(seen))
+                    raise
+                progress.message(f"rendering on {device.describe()}")
+                console.write_status(out, shard, device=device.to_dict(), blender=_blender_version(), error=None)
+                try:
+                    rendered = run_indices(cfg, out, seed, indices, progress=lambda i, t: progress.update(),
+                                           device=device)
+                finally:
+                    console.write_status(out, shard, warnings=list(seen))
+            return len(rendered)
+        finally:
+            progress.close()
 
 
 def worker_command(config: str | Path, out: Path, num: int, seed: int, shard: tuple[int, int]) -> list[str]:
@@ -146,20 +161,88 @@ def worker_command(config: str | Path, out: Path, num: int, seed: int, shard: tu
                                    "--seed", str(seed), "--shard", f"{shard[0]}/{shard[1]}"])
 
 
-def run_shard_in_blender(config: str | Path, out: Path, num: int, seed: int, shard: tuple[int, int],
-                         timeout: float | None = None) -> None:
-    """Render one shard in a fresh Blender binary process; raise GenerateError if it fails."""
-    import subprocess
+def start_shard_in_blender(config: str | Path, out: Path, num: int, seed: int,
+                           shard: tuple[int, int]) -> subprocess.Popen[bytes]:
+    """Start one shard in a fresh Blender binary process, its output appended to the shard's log."""
+    log = console.log_path(out, shard)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "ab") as stream:
+        return subprocess.Popen(worker_command(config, out, num, seed, shard), env=blender_env(),
+                                cwd=str(REPO_ROOT), stdout=stream, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
 
-    cmd = worker_command(config, out, num, seed, shard)
-    proc = subprocess.run(cmd, env=blender_env(), cwd=str(REPO_ROOT), timeout=timeout, check=False)
-    if proc.returncode != 0:
-        raise GenerateError(f"shard {shard[0]}/{shard[1]}: Blender exited with status {proc.returncode}")
+
+def check_shard(out: Path, shard: tuple[int, int], returncode: int) -> None:
+    """Raise the error of a finished shard process: WorkerInputError (exit 2) or GenerateError."""
+    if returncode == 0:
+        return
+    status = console.read_status(console.status_path(out, shard))
+    where = f"shard {shard[0]}/{shard[1]}"
+    if returncode == 2 and status.get("error"):
+        raise WorkerInputError(f"{where}: {status['error']}")
+    raise GenerateError(f"{where}: Blender exited with status {returncode}; its log: "
+                        f"{console.log_path(out, shard)}")
+
+
+def run_shard_in_blender(config: str | Path, out: Path, num: int, seed: int, shard: tuple[int, int],
+                         timeout: float | None = None, progress: console.Progress | None = None) -> None:
+    """Render one shard in a fresh Blender binary process; raise GenerateError if it fails.
+
+    With ``progress``, the bar follows the shard's labels on disk while it runs.
+    """
+    proc = start_shard_in_blender(config, out, num, seed, shard)
+    ids = _ids(shard_indices(num, shard))
+    t_end = None if timeout is None else time.time() + timeout
+    try:
+        while proc.poll() is None:
+            if t_end is not None and time.time() > t_end:
+                proc.kill()
+                proc.wait()
+                raise GenerateError(f"shard {shard[0]}/{shard[1]}: timed out after {timeout:g} s")
+            if progress is not None:
+                progress.set(_done(out, ids))
+            time.sleep(0.5)
+    except BaseException:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        raise
+    if progress is not None:
+        progress.set(_done(out, ids))
+    check_shard(out, shard, proc.returncode)
+
+
+def report_statuses(out: Path, progress: console.Progress) -> None:
+    """Print the devices and warnings the shards' status files record (each distinct line once)."""
+    for status in console.all_statuses(out):
+        device = status.get("device") or {}
+        if device:
+            names = ", ".join(device.get("names") or [])
+            progress.message(f"rendering on {device['device']}" + (f" ({device['backend']}: {names})"
+                                                                   if device.get("backend") else ""))
+        for text in status.get("warnings") or []:
+            progress.message(f"warning: {text}")
+
+
+def record_devices(out: Path) -> None:
+    """Write the render devices of every shard's status into the manifest (``render_devices``)."""
+    devices = [s["device"] for s in console.all_statuses(out) if s.get("device")]
+    if not devices:
+        return
+    manifest = dataset_io.read_manifest(out)
+    unique = [dict(t) for t in dict.fromkeys(tuple(sorted((k, json.dumps(v)) for k, v in d.items()))
+                                             for d in devices)]
+    manifest["render_devices"] = [{k: json.loads(v) for k, v in d.items()} for d in unique]
+    write_manifest(out, manifest)
 
 
 def run_ray(config: str | Path, out: Path, num: int, seed: int, shards: int, address: str | None = None,
             max_retries: int = 3) -> None:
-    """One Ray task per shard, each a fresh Blender process; failed tasks are retried (and resume)."""
+    """One Ray task per shard, each a fresh Blender process; failed tasks are retried (and resume).
+
+    Workers' output goes to their shards' logs (not forwarded to this terminal); the bar counts
+    the labels of all shards on disk.
+    """
     import ray
 
     if not ray.is_initialized():
@@ -167,17 +250,28 @@ def run_ray(config: str | Path, out: Path, num: int, seed: int, shards: int, add
         runtime_env = {"env_vars": {"PYTHONPATH": os.pathsep.join(
             p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH", "")) if p)}}
         if address:
-            ray.init(address=address, runtime_env=runtime_env)
+            ray.init(address=address, runtime_env=runtime_env, log_to_driver=False, logging_level="WARNING")
         else:
             ray.init(num_cpus=max(1, min(shards, os.cpu_count() or 1)), include_dashboard=False,
-                     runtime_env=runtime_env)
+                     runtime_env=runtime_env, log_to_driver=False, logging_level="WARNING")
 
     @ray.remote(max_retries=max_retries, retry_exceptions=True)
     def shard_task(i: int) -> int:
         run_shard_in_blender(config, out, num, seed, (i, shards))
         return i
 
-    ray.get([shard_task.remote(i) for i in range(shards)])
+    ids = _ids(range(num))
+    progress = console.Progress(num, _done(out, ids), out.name)
+    try:
+        pending = [shard_task.remote(i) for i in range(shards)]
+        while pending:
+            ready, pending = ray.wait(pending, timeout=0.5)
+            ray.get(ready)
+            progress.set(_done(out, ids))
+        progress.set(_done(out, ids))
+        report_statuses(out, progress)
+    finally:
+        progress.close()
 
 
 def generate(config: str | Path, out: str | Path, num: int, seed: int = 0, shard: tuple[int, int] = (0, 1),
@@ -194,12 +288,19 @@ def generate(config: str | Path, out: str | Path, num: int, seed: int = 0, shard
     elif backend == "local":
         indices = shard_indices(num, shard)
         if bpy_available():
-            run_local_in_process(cfg, out, seed, indices)
+            run_local_in_process(cfg, out, seed, indices, shard)
         elif shutil.which(os.environ.get("POSESYNTH_BLENDER", "blender")):
-            run_shard_in_blender(config, out, num, seed, shard)
+            print(f"Blender log: {console.log_path(out, shard)}", file=sys.stderr, flush=True)
+            progress = console.Progress(len(indices), _done(out, _ids(indices)), out.name)
+            try:
+                run_shard_in_blender(config, out, num, seed, shard, progress=progress)
+                report_statuses(out, progress)
+            finally:
+                progress.close()
         else:
             raise GenerateError("no bpy in this Python and no Blender binary found (install one: scripts/setup.sh)")
     else:
         raise GenerateError(f"unknown backend {backend!r} (local or ray)")
+    record_devices(out)
     ids = dataset_io.existing_ids(out)
     return {"out": str(out), "samples": len(ids), "seconds": time.time() - t0}

@@ -56,12 +56,19 @@ def resolve_clips(cfg: dict[str, Any]) -> list[Path]:
     return clips
 
 
-@lru_cache(maxsize=256)
-def clip_frames(path: str) -> tuple[int, int]:
-    """(number of frames, leading reference frames to skip) of a motion file (cached)."""
+@lru_cache(maxsize=8)
+def load_motion(path: str) -> Any:
+    """The parsed motion file (:class:`datagen.mocap.Motion`), the last 8 cached: planning and
+    rendering share it, and a worker renders its samples grouped by clip."""
     from datagen import mocap
 
-    motion = mocap.load(path)
+    return mocap.load(path)
+
+
+@lru_cache(maxsize=1024)
+def clip_frames(path: str) -> tuple[int, int]:
+    """(number of frames, leading reference frames to skip) of a motion file (cached)."""
+    motion = load_motion(path)
     return motion.num_frames, motion.leading_reference_frames()
 
 

@@ -210,11 +210,14 @@ def memory_run(num: int, size: int, samples: int, say: Any = print) -> None:
         marks: list[tuple[int, float, float]] = []
         t0 = time.perf_counter()
 
+        done = [0]
+
         def tick(index: int, t: dict[str, float]) -> None:
-            if (index + 1) % 50 == 0:
-                marks.append((index + 1, rss_mb(), time.perf_counter() - t0))
-                say(f"  {index + 1:5d} samples  RSS {marks[-1][1]:7.0f} MB  {marks[-1][2] / (index + 1):.2f} s/sample",
-                      flush=True)
+            done[0] += 1
+            n = done[0]
+            if n % 50 == 0:
+                marks.append((n, rss_mb(), time.perf_counter() - t0))
+                say(f"  {n:5d} samples  RSS {marks[-1][1]:7.0f} MB  {marks[-1][2] / n:.2f} s/sample")
 
         run_indices(cfg, Path(tmp), 7, range(num), progress=tick)
     if len(marks) >= 2:

@@ -88,26 +88,22 @@ def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
     return float(10 * np.log10(255.0 ** 2 / max(float(d.mean()), 1e-12)))
 
 
-def datagen_run(cfg: dict[str, Any], tmp: Path, num: int, phases: CyclesPhases) -> list[dict[str, float]]:
-    """``num`` samples through run_indices, one by one so that each gets its Cycles phases."""
+def datagen_run(cfg: dict[str, Any], tmp: Path, num: int, phases: CyclesPhases) -> tuple[list[dict[str, float]], float]:
+    """``num`` samples through run_indices (planning, grouping, the writer thread: what ``python -m
+    datagen`` does) after a warm-up sample; per-sample timings with their Cycles phases, and the wall time."""
     from datagen.blender.render_setup import resolve_device
-    from datagen.blender.scene import SampleStage
-    from datagen.blender.worker import render_sample
-    from datagen.dataset.sampling import plan_sample, resolve_clips
+    from datagen.blender.worker import run_indices
 
-    clips = resolve_clips(cfg)
     device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
-    stage = SampleStage()
-    render_sample(cfg, plan_sample(cfg, clips, 0, 0), tmp / "warmup", stage, device)
+    run_indices(cfg, tmp / "warmup", 0, [0], device=device)
     phases.take()
-    rows = []
-    for i in range(num):
-        t0 = time.perf_counter()
-        t = render_sample(cfg, plan_sample(cfg, clips, 1, i), tmp / "out", stage, device)
-        t["wall_s"] = time.perf_counter() - t0
-        t.update(phases.take())
-        rows.append(t)
-    return rows
+    t0 = time.perf_counter()
+    rows = run_indices(cfg, tmp / "out", 1, range(num), device=device)
+    wall = time.perf_counter() - t0
+    for row, call in zip(rows, phases.calls, strict=True):  # one render call per sample, in order
+        row.update(call)
+    phases.take()
+    return rows, wall
 
 
 def bare_run(cfg: dict[str, Any], tmp: Path, num: int, denoise: bool) -> list[float]:
@@ -225,15 +221,39 @@ def memory_run(num: int, size: int, samples: int, say: Any = print) -> None:
         say(f"  growth after the first 50: {growth:+.1f} % ({marks[0][1]:.0f} -> {marks[-1][1]:.0f} MB)")
 
 
+#: Extra benchmark cases: a real calibration at its own size, and a pinhole of the same pixel count.
+TUM_VI = "fisheye/opencv_equidistant/tum_vi_"
+CALIBRATION_CASES = {
+    "tumvi_calibration": ("egocentric_fisheye", {"model": "calibration",
+                                                  "calibration": TUM_VI + "kalibr_imucam_chain.yaml",
+                                                  "calibration_mask": TUM_VI + "mask_tumvi0.png"}),
+    "pinhole_512": ("external_pinhole", {}),
+}
+
+
+def bench_config(preset: str, args: argparse.Namespace) -> dict[str, Any]:
+    """The preset (or a :data:`CALIBRATION_CASES` case) at the benchmark's size, spp and device."""
+    base, camera = CALIBRATION_CASES.get(preset, (preset, {}))
+    cfg = load_config(base)
+    size = 512 if preset in CALIBRATION_CASES else args.size
+    cfg["render"].update(width=size, height=size, samples=args.samples, device=args.device)
+    if args.supersample:
+        cfg["render"]["supersample"] = args.supersample
+    cfg["camera"].update(camera)
+    return cfg
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num", type=int, default=8, help="samples per preset (after one warm-up)")
     parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--samples", type=int, default=16)
-    parser.add_argument("--presets", nargs="*", default=["external_pinhole", "egocentric_fisheye"])
+    parser.add_argument("--presets", nargs="*", default=["external_pinhole", "egocentric_fisheye"],
+                        help=f"presets, or the cases {', '.join(CALIBRATION_CASES)} (512 x 512)")
     parser.add_argument("--quality", type=int, default=4, help="samples per preset in the PSNR check (0: none)")
     parser.add_argument("--memory", type=int, default=0, help="also a long run of this many samples (RSS)")
     parser.add_argument("--device", default="cpu", help="render.device (auto, cpu, gpu)")
+    parser.add_argument("--supersample", type=float, default=0.0, help="render.supersample (0: the preset's)")
     args = parser.parse_args()
     from datagen.core.blender_process import redirect_output
 
@@ -255,17 +275,16 @@ def run(args: argparse.Namespace, report: Any) -> int:
           f"{cores} cores, device {args.device}, {args.num} samples per preset after a warm-up")
     phases = CyclesPhases()
     for preset in args.presets:
-        cfg = load_config(preset)
-        cfg["render"].update(width=args.size, height=args.size, samples=args.samples, device=args.device)
+        cfg = bench_config(preset, args)
         with tempfile.TemporaryDirectory() as tmp:
-            rows = datagen_run(cfg, Path(tmp), args.num, phases)
+            rows, wall_total = datagen_run(cfg, Path(tmp), args.num, phases)
             bare = bare_run(cfg, Path(tmp), args.num, denoise=True)
             bare_raw = bare_run(cfg, Path(tmp), args.num, denoise=False)
 
         def mean(key: str, rows: list[dict[str, float]] = rows) -> float:
             return sum(t[key] for t in rows) / len(rows)
 
-        wall = mean("wall_s")
+        wall = wall_total / len(rows)
         readback = mean("render_call_s") - mean("sync_s") - mean("trace_s") - mean("composite_s")
         bare_s, raw_s = float(np.mean(bare)), float(np.mean(bare_raw))
         say(f"\n{preset}  (supersample {cfg['render']['supersample']:g} for fisheye)")
@@ -276,7 +295,11 @@ def run(args: argparse.Namespace, report: Any) -> int:
         say(f"    denoise        {bare_s - raw_s:6.3f} s   (bare loop with - without the denoiser)")
         say(f"    pass files     {mean('composite_s'):6.3f} s   (compositor EXR output)")
         say(f"    passes+labels  {readback:6.3f} s   (read back, warp, parts, labels: none is a render)")
-        say(f"    writing        {mean('write_s'):6.3f} s")
+        say(f"    writing        {mean('write_s'):6.3f} s   (label + files, in a second thread while the next "
+            "sample is built)")
+        other = wall - mean("build_s") - mean("render_call_s")
+        say(f"    the rest       {other:6.3f} s   (planning incl. motion files, waiting for the writer, "
+            "Python between the steps)")
         say(f"  bare bpy loop {bare_s:6.3f} s/image   (render + save_render, same scenes and settings)")
         say(f"  datagen / bare {wall / bare_s:5.2f}")
         if args.quality:

@@ -34,6 +34,11 @@ def test_presets_load(preset: str) -> None:
         ("[render]\nwidth = 0\n", r"render\.width must be an integer"),
         ("[camera]\nmodel = 'calibration'\n", r"needs camera\.calibration"),
         ("[body]\nkinds = ['robot']\n", r"body\.kinds must be"),
+        ("[render]\ndevice = 'tpu'\n", r"render\.device must be 'auto', 'cpu' or 'gpu'"),
+        ("[render]\ngpu_backend = 'vulkan'\n", r"render\.gpu_backend must be one of OPTIX"),
+        ("[camera]\ncalibration_size = 'big'\n", r"camera\.calibration_size must be 'native' or 'render'"),
+        ("[camera]\ncalibration_fov_deg = 300\n", r"camera\.calibration_fov_deg must be in \[0, 220\]"),
+        ("[camera]\ncalibration_mask_valid = 'grey'\n", r"camera\.calibration_mask_valid must be"),
         ("not toml = = 3", "not valid TOML"),
     ],
 )
@@ -145,11 +150,35 @@ def test_calibration_camera_and_background_images_are_planned(tmp_path: Path) ->
     clips = resolve_clips(cfg)
     plans = [plan_sample(cfg, clips, 0, i) for i in range(8)]
     cam = cameras.from_dict(plans[0]["camera"])
-    # TUM-VI cam0 (512 x 512) resampled to 256 x 256: focal and centre halve (pixel-centre convention)
-    assert cam.model == "kannala_brandt" and (cam.width, cam.height) == (256, 256)
-    assert cam.fx == pytest.approx(190.97847715128717 / 2)
+    # TUM-VI cam0 at its own size by default, imaging out to its corners (capped at 220 degrees)
+    assert cam.model == "kannala_brandt" and (cam.width, cam.height) == (512, 512)
+    assert cam.fx == 190.97847715128717 and cam.k[0] == 0.0034823894022493434
+    assert cam.fov_deg == pytest.approx(220.0)
+    # resampled uniformly to render.width: focal and centre halve (pixel-centre convention)
+    cfg["camera"]["calibration_size"] = "render"
+    cam = cameras.from_dict(plan_sample(cfg, clips, 0, 0)["camera"])
+    assert (cam.width, cam.height) == (256, 256)
+    assert cam.fx == pytest.approx(190.97847715128717 / 2) and cam.fy == pytest.approx(190.9733070521226 / 2)
     assert cam.cx == pytest.approx((254.93170605935475 + 0.5) / 2 - 0.5)
     assert cam.k[0] == pytest.approx(0.0034823894022493434)
+    cfg["camera"]["calibration_size"] = "native"
+    # the TUM-VI mask (white = not imaged) limits the field of view to what the lens sees (~189 degrees)
+    cfg["camera"]["calibration_mask"] = "fisheye/opencv_equidistant/tum_vi_mask_tumvi0.png"
+    cam = cameras.from_dict(plan_sample(cfg, clips, 0, 0)["camera"])
+    assert 188.0 < cam.fov_deg < 191.0
+    from datagen.render.warp import plan_equidistant, valid_pixels
+
+    corner_and_centre = valid_pixels(cam, np.array([[0.0, 0.0], [511.0, 511.0], [255.0, 256.0], [255.0, 5.0]]))
+    assert corner_and_centre.tolist() == [False, False, True, True]  # the mask's white corners are not labelled
+    # what that saves: the equidistant render covers ~1.8x the image's pixels at supersample 1.2 (3.7x before)
+    render = plan_equidistant(cam, 1.2)
+    assert render.size ** 2 * np.pi / 4 / (512 * 512) < 2.0
+    cfg["camera"]["calibration_fov_deg"] = 160.0  # an explicit field of view wins
+    assert cameras.from_dict(plan_sample(cfg, clips, 0, 0)["camera"]).fov_deg == pytest.approx(160.0)
+    cfg["camera"].update(calibration_fov_deg=0.0, calibration_mask="fisheye/no_such_mask.png")
+    with pytest.raises(PlanError, match=r"camera\.calibration_mask .*no_such_mask\.png"):
+        plan_sample(cfg, clips, 0, 0)
+    cfg["camera"]["calibration_mask"] = ""
     assert {Path(p["background"]["image"]).name for p in plans} <= {"a.png", "b.jpg"}
     cfg["background"]["images_dir"] = str(tmp_path / "none")
     with pytest.raises(PlanError, match="holds no"):

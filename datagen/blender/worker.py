@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,7 @@ from datagen.dataset import parts
 from datagen.dataset import reader as dataset_io
 from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
-from datagen.dataset.sampling import plan_sample, resolve_clips, sample_id
+from datagen.dataset.sampling import load_motion, plan_sample, resolve_clips, sample_clip, sample_id
 from datagen.dataset.writer import write_sample
 
 
@@ -39,12 +40,12 @@ def _relative_to_data(path: str) -> str:
 DATASET_RENDER_SETTINGS = {"denoise_prefilter": "FAST", "denoise_quality": "FAST", "light_tree": False}
 
 
-def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path,
-                  stage: SampleStage | None = None, device: RenderDevice | None = None) -> dict[str, float]:
-    """Build, render and write one sample (on ``stage``, else a fresh one; on ``device``, else the CPU);
-    return its timings (seconds)."""
+def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
+                  device: RenderDevice | None = None) -> tuple[Callable[[Path], float], dict[str, float]]:
+    """Build and render one sample on ``stage`` (the Blender part); returns a function that computes
+    its label and writes its files into a dataset folder (no bpy: it may run in another thread,
+    returning its seconds), and the timings so far."""
     t0 = time.perf_counter()
-    stage = stage or SampleStage()
     sample = stage.build(plan)
     scene = sample.scene
     r = cfg["render"]
@@ -58,51 +59,94 @@ def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path,
                         ray_distance=bool(r["depth_ray_distance"]),
                         passes=("rgb", "depth", "mask", "parts"), supersample=float(r["supersample"]))
     t_render = time.perf_counter()
-    depth = np.where(np.isfinite(out["depth"]) & (out["depth"] > 0), out["depth"], 0.0).astype(np.float32)
-    person = out["mask"]
-    part_ids = out["part_index"].astype(np.uint8)
-    mask = np.where(person, part_ids, 0).astype(np.uint8)
-    files = sample_files(plan["id"])
-    label = make_label(
-        sample_id=plan["id"], seed=plan["seed"], files=files, camera=model, world_to_camera=world_to_camera,
-        rig=plan["rig"], joint_names=sample.joint_names, joints_world=sample.joints_world,
-        depth=np.where(depth > 0, depth, np.inf), person=person, parts=part_ids,
-        joint_parts=parts.joint_part_ids(sample.joint_names),
-        body={"kind": plan["body"]["kind"], "height_m": plan["body"]["height_m"], "seed": plan["body"]["seed"],
-              "appearance_seed": plan["appearance_seed"], "leg_ratio": sample.result.scale_ratio},
-        motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
-                "fps": float(sample.result.fps)},
-        extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},
-    )
-    ray = None
-    if r["depth_ray_distance"]:
-        ray = np.where(np.isfinite(out["ray_distance"]), out["ray_distance"], 0.0).astype(np.float32)
-    write_sample(out_dir, plan["id"], out["rgb"], depth, mask, label, ray_distance=ray)
-    t_end = time.perf_counter()
-    return {"build_s": t_build - t0, "render_call_s": t_render - t_build,
-            "cycles_s": float(out["timings"]["render_s"]) + float(out["timings"].get("label_render_s", 0.0)),
-            "write_s": t_end - t_render, "total_s": t_end - t0}
+    names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
+
+    def write(out_dir: Path) -> float:
+        t_write = time.perf_counter()
+        depth = np.where(np.isfinite(out["depth"]) & (out["depth"] > 0), out["depth"], 0.0).astype(np.float32)
+        person = out["mask"]
+        part_ids = out["part_index"].astype(np.uint8)
+        mask = np.where(person, part_ids, 0).astype(np.uint8)
+        label = make_label(
+            sample_id=plan["id"], seed=plan["seed"], files=sample_files(plan["id"]), camera=model,
+            world_to_camera=world_to_camera, rig=plan["rig"], joint_names=names, joints_world=joints,
+            depth=np.where(depth > 0, depth, np.inf), person=person, parts=part_ids,
+            joint_parts=parts.joint_part_ids(names),
+            body={"kind": plan["body"]["kind"], "height_m": plan["body"]["height_m"], "seed": plan["body"]["seed"],
+                  "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio},
+            motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
+                    "fps": float(result.fps)},
+            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},
+        )
+        ray = None
+        if r["depth_ray_distance"]:
+            ray = np.where(np.isfinite(out["ray_distance"]), out["ray_distance"], 0.0).astype(np.float32)
+        write_sample(out_dir, plan["id"], out["rgb"], depth, mask, label, ray_distance=ray)
+        return time.perf_counter() - t_write
+
+    return write, {"build_s": t_build - t0, "render_call_s": t_render - t_build,
+                   "cycles_s": float(out["timings"]["render_s"]) + float(out["timings"].get("label_render_s", 0.0))}
+
+
+def render_sample(cfg: dict[str, Any], plan: dict[str, Any], out_dir: Path,
+                  stage: SampleStage | None = None, device: RenderDevice | None = None) -> dict[str, float]:
+    """Build, render and write one sample (on ``stage``, else a fresh one; on ``device``, else the CPU);
+    return its timings (seconds)."""
+    t0 = time.perf_counter()
+    write, timings = render_arrays(cfg, plan, stage or SampleStage(), device)
+    timings["write_s"] = write(Path(out_dir))
+    timings["total_s"] = time.perf_counter() - t0
+    return timings
 
 
 def run_indices(cfg: dict[str, Any], out_dir: Path, seed: int, indices: Sequence[int],
                 progress: Callable[[int, dict[str, float]], None] | None = None,
                 device: RenderDevice | None = None) -> list[dict[str, float]]:
     """Render every index whose label does not exist yet (on ``device``: from the config when None);
-    returns the timings of those rendered."""
+    returns the timings of those rendered.
+
+    Samples are rendered grouped by clip (each motion file is parsed about once per worker).
+    A second thread uses the core that the single-threaded scene building leaves idle: it
+    writes a sample's label and files while the next sample is built, and parses the motion
+    file of the sample after next. ``progress`` is called once a sample's label is on disk;
+    a failed write stops the run at the next sample (the samples written stay).
+    """
     if device is None:
         device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
     out_dir = Path(out_dir)
     clips = resolve_clips(cfg)
     done = set(dataset_io.existing_ids(out_dir, valid_only=True))
-    timings = []
+    clip_of = {i: str(sample_clip(clips, seed, i)) for i in indices if sample_id(i) not in done}
+    order = sorted(clip_of, key=lambda i: (clip_of[i], i))
+    timings: list[dict[str, float]] = []
     stage = None
-    # grouped by clip: each motion file is parsed about twice per worker, not once per sample
-    plans = [plan_sample(cfg, clips, seed, index) for index in indices if sample_id(index) not in done]
-    for plan in sorted(plans, key=lambda p: (p["clip"], p["index"])):
-        index = plan["index"]
-        stage = stage or SampleStage()
-        t = render_sample(cfg, plan, out_dir, stage, device)
+    pending: tuple[int, dict[str, float], Future[float]] | None = None
+    loads: dict[int, Future[Any]] = {}
+
+    def finish() -> None:
+        index, t, future = pending
+        t["write_s"] = future.result()
+        t["total_s"] = t["build_s"] + t["render_call_s"] + t["write_s"]
         timings.append(t)
         if progress is not None:
             progress(index, t)
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="posesynth-writer") as helper:
+        def prefetch(k: int) -> None:
+            if k < len(order):
+                loads[k] = helper.submit(load_motion, clip_of[order[k]])
+
+        prefetch(1)
+        for k, index in enumerate(order):
+            if k in loads:
+                loads.pop(k).result()
+            plan = plan_sample(cfg, clips, seed, index)
+            stage = stage or SampleStage()
+            write, t = render_arrays(cfg, plan, stage, device)
+            if pending is not None:
+                finish()
+            pending = (index, t, helper.submit(write, out_dir))
+            prefetch(k + 2)
+        if pending is not None:
+            finish()
     return timings

@@ -33,13 +33,15 @@ from datagen.core.cameras import (
     CameraModelError,
     KannalaBrandt,
     Pinhole,
+    from_dict,
     kannala_brandt_theta,
     max_corner_radius,
     monotonic_limit,
 )
 from datagen.core.files import load_json
 
-__all__ = ["CalibrationError", "kalibr_cameras", "load_calibration", "read_kalibr", "read_opencv_fisheye"]
+__all__ = ["CalibrationError", "fov_from_mask", "kalibr_cameras", "limit_fov", "load_calibration", "read_kalibr",
+           "read_opencv_fisheye", "scale_camera"]
 
 
 class CalibrationError(ValueError):
@@ -189,3 +191,61 @@ def load_calibration(path: str | Path, camera: str = "cam0") -> CameraModel:
     if isinstance(data, dict) and any(isinstance(v, dict) and "intrinsics" in v for v in data.values()):
         return read_kalibr(path, camera)
     return read_opencv_fisheye(path)
+
+
+def fov_from_mask(model: CameraModel, mask: np.ndarray, valid: str = "black", path: str | Path = "mask") -> float:
+    """Full field of view (degrees) the lens images according to a valid-pixel mask.
+
+    Args:
+        model: the calibrated camera (its image size must be the mask's).
+        mask: (H, W) or (H, W, C) image; a pixel is imaged when it is dark (``valid="black"``, the
+            OpenVINS / TUM-VI convention: white = not imaged) or bright (``valid="white"``).
+        valid: ``"black"`` or ``"white"``.
+        path: the mask's file, for messages.
+
+    Returns:
+        Twice the largest angle to the optical axis over the imaged pixels' centres, plus half a
+        pixel's angle (so the rim pixels' areas are covered).
+    """
+    mask = np.asarray(mask)
+    if mask.ndim == 3:
+        mask = mask[..., :3].max(axis=-1)
+    if (model.width, model.height) != (mask.shape[1], mask.shape[0]):
+        raise CalibrationError(f"{path}: the mask is {mask.shape[1]}x{mask.shape[0]}, the calibration "
+                               f"{model.width}x{model.height}")
+    if valid not in ("black", "white"):
+        raise CalibrationError(f"{path}: mask_valid must be 'black' or 'white', got {valid!r}")
+    imaged = mask < 128 if valid == "black" else mask >= 128
+    if not imaged.any():
+        raise CalibrationError(f"{path}: no pixel of the mask is imaged (mask_valid = {valid!r})")
+    ys, xs = np.nonzero(imaged)
+    rays = np.asarray(model.unproject(np.stack([xs, ys], axis=1).astype(np.float64)))
+    theta = np.arccos(np.clip(rays[:, 2] / np.linalg.norm(rays, axis=1), -1.0, 1.0))
+    half_pixel = 0.5 / max(model.fx, model.fy)  # radians, at the centre's density (an upper bound for fisheyes)
+    return float(min(math.degrees(2.0 * (theta.max() + half_pixel)), MAX_FISHEYE_FOV_DEG))
+
+
+def limit_fov(model: CameraModel, fov_deg: float) -> CameraModel:
+    """A fisheye calibration that images only the angles within ``fov_deg`` (full angle, degrees).
+
+    Pixels beyond it are invalid (no labels, black), and the render only covers that cone.
+    A pinhole is returned unchanged; a wider ``fov_deg`` than the calibration's keeps its own.
+    """
+    if not isinstance(model, KannalaBrandt):
+        return model
+    spec = model.to_dict()
+    spec["fov_deg"] = float(min(fov_deg, model.fov_deg))
+    return from_dict(spec)
+
+
+def scale_camera(model: CameraModel, scale: float) -> CameraModel:
+    """The camera resampled uniformly by ``scale`` (fx, fy, cx, cy and the image size; same angles).
+
+    The image becomes round(W s) x round(H s); the principal point keeps its place in the
+    image area (pixel centres: (c + 0.5) s - 0.5).
+    """
+    spec = model.to_dict()
+    spec.update(fx=model.fx * scale, fy=model.fy * scale, cx=(model.cx + 0.5) * scale - 0.5,
+                cy=(model.cy + 0.5) * scale - 0.5, width=round(model.width * scale),
+                height=round(model.height * scale))
+    return from_dict(spec)

@@ -45,6 +45,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "k2": [-0.01, 0.01],
         "calibration": "",            # model = "calibration": a calibration file (data dir relative or absolute)
         "calibration_camera": "cam0",
+        "calibration_size": "native",  # native: the calibration's own image size | render: scaled to render.width
+        "calibration_fov_deg": 0.0,   # full angle the lens images; 0 = from calibration_mask, else the image corners
+        "calibration_mask": "",       # valid-pixel mask of the calibrated image (PNG, data dir relative or absolute)
+        "calibration_mask_valid": "black",  # black: dark pixels are imaged (OpenVINS, TUM-VI) | white
         "azimuth_deg": [0.0, 360.0],  # external: around the body; "views16" = the 16 views at 22.5 deg steps
         "elevation_deg": [-5.0, 25.0],
         "distance_m": [2.5, 4.5],     # external: from the pelvis; scaled to keep the body in view
@@ -128,6 +132,16 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         raise ConfigError(f"{path}: camera.model must be one of {', '.join(models)}, got {c['model']!r}")
     if c["model"] == "calibration" and not c["calibration"]:
         raise ConfigError(f"{path}: camera.model = 'calibration' needs camera.calibration (a file)")
+    if c["calibration_size"] not in ("native", "render"):
+        raise ConfigError(f"{path}: camera.calibration_size must be 'native' or 'render', "
+                          f"got {c['calibration_size']!r}")
+    if (not isinstance(c["calibration_fov_deg"], (int, float)) or isinstance(c["calibration_fov_deg"], bool)
+            or not 0.0 <= c["calibration_fov_deg"] <= 220.0):
+        raise ConfigError(f"{path}: camera.calibration_fov_deg must be in [0, 220] (0: from the mask or the image), "
+                          f"got {c['calibration_fov_deg']!r}")
+    if c["calibration_mask_valid"] not in ("black", "white"):
+        raise ConfigError(f"{path}: camera.calibration_mask_valid must be 'black' or 'white', "
+                          f"got {c['calibration_mask_valid']!r}")
     _check_range(cfg, "camera", "hfov_deg", path, 1.0, 170.0)
     _check_range(cfg, "camera", "f_scale", path, 0.2, 5.0)
     _check_range(cfg, "camera", "k1", path)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from datagen.core.calibration import load_calibration
+from datagen.core.calibration import CalibrationError, fov_from_mask, limit_fov, load_calibration, scale_camera
 from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import CameraModel, KannalaBrandt, Pinhole, from_dict
 from datagen.core.paths import data_dir
@@ -72,6 +72,43 @@ def clip_frames(path: str) -> tuple[int, int]:
     return motion.num_frames, motion.leading_reference_frames()
 
 
+def _data_path(name: str) -> Path:
+    path = Path(name)
+    return path if path.is_absolute() else data_dir() / path
+
+
+@lru_cache(maxsize=16)
+def calibrated_camera(calibration: str, camera: str = "cam0", size: str = "native", fov_deg: float = 0.0,
+                      mask: str = "", mask_valid: str = "black", render_width: int = 256) -> dict[str, Any]:
+    """The camera of ``camera.model = "calibration"`` as a spec dict (cached: one file read per worker).
+
+    * size ``"native"``: the calibration's own image size; ``"render"``: resampled uniformly by
+      s = render_width / calibration width (fx, fy, cx, cy times s; height round(H s)).
+    * field of view: ``fov_deg`` when > 0, else what ``mask`` says is imaged
+      (:func:`datagen.core.calibration.fov_from_mask`), else the calibration's own (the image corners,
+      within the lens's monotonic range). Pixels beyond it are invalid and not rendered.
+    """
+    model = load_calibration(_data_path(calibration), camera)
+    if mask:
+        import cv2
+
+        mask_path = _data_path(mask)
+        image = cv2.imread(str(mask_path), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise PlanError(f"camera.calibration_mask {mask!r}: cannot read {mask_path} (a PNG image)")
+        try:
+            mask_fov = fov_from_mask(model, image, mask_valid, mask_path)
+        except CalibrationError as exc:
+            raise PlanError(f"camera.calibration_mask: {exc}") from None
+        if fov_deg <= 0:
+            fov_deg = mask_fov
+    if fov_deg > 0:
+        model = limit_fov(model, fov_deg)
+    if size == "render" and model.width != render_width:
+        model = scale_camera(model, render_width / float(model.width))
+    return model.to_dict()
+
+
 def _uniform(rng: np.random.Generator, pair: list[float]) -> float:
     return float(rng.uniform(pair[0], pair[1]))
 
@@ -85,15 +122,9 @@ def sample_intrinsics(cfg: dict[str, Any], rng: np.random.Generator) -> CameraMo
         f = (W / 2) / math.tan(hfov / 2)
         return Pinhole(fx=f, fy=f, cx=(W - 1) / 2, cy=(H - 1) / 2, width=W, height=H)
     if c["model"] == "calibration":
-        path = Path(c["calibration"])
-        cal = load_calibration(path if path.is_absolute() else data_dir() / path, c["calibration_camera"])
-        if (cal.width, cal.height) != (W, H):  # resample the calibration to the render size
-            sx, sy = W / cal.width, H / cal.height
-            spec = cal.to_dict()
-            spec.update(fx=cal.fx * sx, fy=cal.fy * sy, cx=(cal.cx + 0.5) * sx - 0.5, cy=(cal.cy + 0.5) * sy - 0.5,
-                        width=W, height=H)
-            return from_dict(spec)
-        return cal
+        return from_dict(calibrated_camera(c["calibration"], c["calibration_camera"], c["calibration_size"],
+                                           float(c["calibration_fov_deg"]), c["calibration_mask"],
+                                           c["calibration_mask_valid"], int(W)))
     sampler = FisheyeSampler(W, H, float(c["fov_deg"]), tuple(c["f_scale"]), float(c["principal_jitter"]),
                              tuple(c["k1"]), tuple(c["k2"]))
     model: KannalaBrandt = sampler.sample(rng)
@@ -104,12 +135,21 @@ def sample_intrinsics(cfg: dict[str, Any], rng: np.random.Generator) -> CameraMo
     return model
 
 
+def _draw_clip(rng: np.random.Generator, clips: list[Path]) -> Path:
+    return clips[int(rng.integers(len(clips)))]
+
+
+def sample_clip(clips: list[Path], global_seed: int, index: int) -> Path:
+    """The clip of sample ``index`` (the plan's first draw) without planning the rest (no file is read)."""
+    return _draw_clip(np.random.default_rng(sample_seed(global_seed, index)), clips)
+
+
 def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index: int) -> dict[str, Any]:
     """Every random choice of sample ``index`` as a JSON-able dict (see the module docstring)."""
     seed = sample_seed(global_seed, index)
     rng = np.random.default_rng(seed)
     c, m, b, lt, bg = cfg["camera"], cfg["motion"], cfg["body"], cfg["lights"], cfg["background"]
-    clip = clips[int(rng.integers(len(clips)))]
+    clip = _draw_clip(rng, clips)
     n, skip = clip_frames(str(clip))
     candidates = np.arange(skip, n, m["frame_step"])
     frame = int(candidates[rng.integers(len(candidates))])

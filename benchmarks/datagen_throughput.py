@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 
-from datagen.dataset.config import load_config
+from datagen.dataset.config import CALIBRATION_SUPERSAMPLE, load_config
 
 
 class CyclesPhases:
@@ -224,7 +224,7 @@ def memory_run(num: int, size: int, samples: int, say: Any = print) -> None:
 #: Extra benchmark cases: a real calibration at its own size, and a pinhole of the same pixel count.
 TUM_VI = "fisheye/opencv_equidistant/tum_vi_"
 CALIBRATION_CASES = {
-    "tumvi_calibration": ("egocentric_fisheye", {"model": "calibration",
+    "tumvi_calibration": ("external_fisheye", {"model": "calibration",
                                                   "calibration": TUM_VI + "kalibr_imucam_chain.yaml",
                                                   "calibration_mask": TUM_VI + "mask_tumvi0.png"}),
     "pinhole_512": ("external_pinhole", {}),
@@ -237,9 +237,11 @@ def bench_config(preset: str, args: argparse.Namespace) -> dict[str, Any]:
     cfg = load_config(base)
     size = 512 if preset in CALIBRATION_CASES else args.size
     cfg["render"].update(width=size, height=size, samples=args.samples, device=args.device)
+    cfg["camera"].update(camera)
+    if camera.get("model") == "calibration":
+        cfg["render"]["supersample"] = CALIBRATION_SUPERSAMPLE  # what a calibration config gets by default
     if args.supersample:
         cfg["render"]["supersample"] = args.supersample
-    cfg["camera"].update(camera)
     return cfg
 
 

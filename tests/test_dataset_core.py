@@ -183,3 +183,16 @@ def test_calibration_camera_and_background_images_are_planned(tmp_path: Path) ->
     cfg["background"]["images_dir"] = str(tmp_path / "none")
     with pytest.raises(PlanError, match="holds no"):
         plan_sample(cfg, clips, 0, 0)
+
+
+def test_calibrations_default_to_a_smaller_supersample(tmp_path: Path) -> None:
+    """A calibration renders at its own size: its default supersample (1.2) keeps it within 2x a pinhole's
+    cost; an explicit value and every other model keep theirs (1.5 by default)."""
+    cal = "fisheye/opencv_equidistant/tum_vi_kalibr_imucam_chain.yaml"
+    path = tmp_path / "cal.toml"
+    path.write_text(f"[camera]\nmodel = 'calibration'\ncalibration = '{cal}'\n")
+    assert load_config(path)["render"]["supersample"] == 1.2
+    path.write_text(f"[render]\nsupersample = 2.0\n[camera]\nmodel = 'calibration'\ncalibration = '{cal}'\n")
+    assert load_config(path)["render"]["supersample"] == 2.0
+    assert load_config("egocentric_fisheye")["render"]["supersample"] == 1.5
+    assert load_config()["render"]["supersample"] == 1.5

@@ -132,9 +132,11 @@ def _blender_pids(out: Path) -> list[int]:
 
 
 @pytest.mark.blender_binary
-def test_ray_backend_survives_a_killed_worker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_ray_backend_survives_a_killed_worker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             capfd: pytest.CaptureFixture[str]) -> None:
     """A local Ray cluster (loopback only); one shard's Blender is SIGKILLed mid-run; the task is retried
-    and the dataset still ends with every sample exactly once."""
+    and the dataset still ends with every sample exactly once; no worker's Blender output reaches the
+    terminal (it is in the shards' logs)."""
     ray = pytest.importorskip("ray")
     monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     from datagen.dataset.generate import generate
@@ -159,6 +161,12 @@ def test_ray_backend_survives_a_killed_worker(tmp_path: Path, monkeypatch: pytes
     assert summary["samples"] == num
     assert dataset_io.existing_ids(out) == [f"{i:08d}" for i in range(num)]
     assert dataset_io.verify_dataset(out) == []
+    captured = capfd.readouterr()
+    terminal = (captured.out + captured.err).splitlines()
+    assert not [line for line in terminal if "Fra:" in line or "Saved:" in line or "Compositing" in line], terminal
+    assert any(f"{num}/{num} samples" in line for line in terminal), terminal  # one count over all shards
+    logs = sorted((out / "logs").glob("blender-shard-*-of-2.log"))
+    assert len(logs) == 2 and all(log.stat().st_size > 0 for log in logs)
     assert run_checker(out).returncode == 0
 
 

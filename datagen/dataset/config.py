@@ -22,6 +22,11 @@ class ConfigError(ValueError):
     """A config file is invalid; the message names the file and the key."""
 
 
+#: ``render.supersample`` when the config does not set it: generated fisheyes, and calibrations
+#: (rendered at their own size; see docs/rendering.md, "Calibrations at their own size").
+DEFAULT_SUPERSAMPLE = 1.5
+CALIBRATION_SUPERSAMPLE = 1.2
+
 #: Every section and key with its default value.
 DEFAULTS: dict[str, dict[str, Any]] = {
     "render": {
@@ -29,7 +34,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "height": 256,
         "samples": 16,                # Cycles samples per pixel
         "denoise": True,
-        "supersample": 1.5,           # fisheye: equidistant render size / target size
+        "supersample": None,          # fisheye: equidistant render size / target size; default 1.5, calibrations 1.2
         "depth_ray_distance": False,  # also write ray distance next to camera z
         "device": "auto",             # auto (a GPU when Cycles finds one, else the CPU) | cpu | gpu
         "gpu_backend": "",            # OPTIX | CUDA | HIP | ONEAPI | METAL; "" = the first one found
@@ -117,6 +122,8 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     for key in ("width", "height", "samples"):
         if not isinstance(r[key], int) or isinstance(r[key], bool) or not 1 <= r[key] <= 8192:
             raise ConfigError(f"{path}: render.{key} must be an integer in [1, 8192], got {r[key]!r}")
+    if r["supersample"] is None:  # calibrations render at their own (larger) size: 1.2 keeps them within 2x
+        r["supersample"] = CALIBRATION_SUPERSAMPLE if c["model"] == "calibration" else DEFAULT_SUPERSAMPLE
     if not isinstance(r["supersample"], (int, float)) or not 1.0 <= r["supersample"] <= 4.0:
         raise ConfigError(f"{path}: render.supersample must be in [1, 4], got {r['supersample']!r}")
     if r["device"] not in ("auto", "cpu", "gpu"):

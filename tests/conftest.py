@@ -57,3 +57,20 @@ def pytest_make_collect_report(collector: pytest.Collector) -> Any:
     report = outcome.get_result()
     if report.skipped and strict_skips() and not skip_allowed(report.nodeid):
         _fail_skip(report)
+
+
+@pytest.fixture()
+def mannequin_scene():  # type: ignore[no-untyped-def]
+    """A fresh Blender scene with a mannequin (seed 5), a grey world and Cycles at 2 spp: (scene, armature)."""
+    bpy = pytest.importorskip("bpy")
+    from datagen.blender.mannequin import build_mannequin
+    from datagen.blender.render_setup import setup_cycles
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    arm = build_mannequin("Mannequin", rng=5)
+    world = bpy.data.worlds.new("grey")
+    world.color = (0.2, 0.2, 0.2)
+    scene.world = world
+    setup_cycles(scene, samples=2, denoise=False, seed=0)
+    return scene, arm

@@ -48,22 +48,6 @@ def test_depth_is_camera_z_and_ray_distance_at_every_pixel_centre() -> None:
     assert_depth_check(run_depth_check())
 
 
-@pytest.fixture()
-def mannequin_scene():  # type: ignore[no-untyped-def]
-    bpy = pytest.importorskip("bpy")
-    from datagen.blender.mannequin import build_mannequin
-    from datagen.blender.render_setup import setup_cycles
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    arm = build_mannequin("Mannequin", rng=5)
-    world = bpy.data.worlds.new("grey")
-    world.color = (0.2, 0.2, 0.2)
-    scene.world = world
-    setup_cycles(scene, samples=2, denoise=False, seed=0)
-    return scene, arm
-
-
 @pytest.mark.bpy
 def test_mannequin_passes_and_scene_state_is_restored(mannequin_scene) -> None:  # type: ignore[no-untyped-def]
     import bpy

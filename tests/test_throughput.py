@@ -29,22 +29,15 @@ from tests.generate_checks import small_config
 
 
 @pytest.mark.bpy
-def test_parts_from_material_index_equal_the_label_render() -> None:
-    bpy = pytest.importorskip("bpy")
-    from datagen.blender.mannequin import build_mannequin, mannequin_mesh
+def test_parts_from_material_index_equal_the_label_render(mannequin_scene) -> None:  # type: ignore[no-untyped-def]
+    from datagen.blender.mannequin import mannequin_mesh
     from datagen.blender.render import render_camera
     from datagen.blender.render_passes import face_values, parts_in_material_index, split_materials_by_part
-    from datagen.blender.render_setup import new_camera, setup_cycles
+    from datagen.blender.render_setup import new_camera
     from datagen.core.cameras import KannalaBrandt, Pinhole
     from datagen.core.geometry import look_at_world_to_camera
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    arm = build_mannequin("Mannequin", rng=3)
-    world = bpy.data.worlds.new("grey")
-    world.color = (0.2, 0.2, 0.2)
-    scene.world = world
-    setup_cycles(scene, samples=4, denoise=False, seed=0)
+    scene, arm = mannequin_scene
     mesh_obj = mannequin_mesh(arm)
     views = [(Pinhole(fx=150.0, fy=140.0, cx=60.0, cy=66.0, width=120, height=128),
               look_at_world_to_camera([0.6, -2.6, 1.2], [0.0, 0.0, 0.9]), new_camera(scene, "pin")),

@@ -1,4 +1,6 @@
-"""Render exact pinhole and Kannala-Brandt fisheye images and label passes with Cycles on the CPU, headless.
+"""Render exact pinhole and Kannala-Brandt fisheye images and label passes with Cycles, headless.
+
+On the CPU, or a GPU chosen by :func:`datagen.blender.render_setup.resolve_device`.
 
 Works on Blender 3.4 (Debian binary), 4.2 and 5.0 (bpy wheels); see docs/rendering.md.
 
@@ -51,7 +53,8 @@ The returned dict (:func:`render_passes`, :func:`render_kannala_brandt`,
 ``material_index`` (H, W) int32 ``Material.pass_index`` — with ``"material"`` in ``passes``
 ``valid``          (H, W) bool, pixel inside the camera's field of view
 ``timings``        {"render_s": pure ``bpy.ops.render.render`` time of the beauty render,
-                   "label_render_s": of the parts render, "overhead_s": everything else
+                   "label_render_s": of the parts render (0 when the parts come from the
+                   Material Index pass), "overhead_s": everything else
                    (setup, EXR write/read, warps), "total_s"}
 ``info``           {"depth": definition, "model": the labelled camera (spec dict), "render_camera":
                    what Cycles rendered, "world_to_camera": 4x4 list, "blender": version string}

@@ -99,6 +99,25 @@ def denoiser_available() -> bool:
     return bool(getattr(_cycles, "with_openimagedenoise", False))
 
 
+def _set_denoiser(cyc: Any, denoise: bool, prefilter: str, quality: str) -> bool:
+    """OIDN on or off with its prefilter and quality; returns whether it is on (not without OIDN)."""
+    if denoise and not denoiser_available():
+        warnings.warn(f"Blender {compat.version_string()}: Cycles was built without OpenImageDenoise; "
+                      "rendering without denoising", RuntimeWarning, stacklevel=3)
+        denoise = False
+    cyc.use_denoising = bool(denoise)
+    if denoise and hasattr(cyc, "denoiser"):
+        cyc.denoiser = "OPENIMAGEDENOISE"
+    if prefilter not in ("ACCURATE", "FAST", "NONE"):
+        raise ValueError(f"setup_cycles: denoise_prefilter={prefilter!r} must be ACCURATE, FAST or NONE")
+    cyc.denoising_prefilter = prefilter
+    if quality not in ("HIGH", "BALANCED", "FAST"):
+        raise ValueError(f"setup_cycles: denoise_quality={quality!r} must be HIGH, BALANCED or FAST")
+    if hasattr(cyc, "denoising_quality"):
+        cyc.denoising_quality = quality
+    return bool(denoise)
+
+
 def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = False, seed: int = 0,
                  film_transparent: bool = False, tile_size: int | None = None, threads: int | None = None,
                  adaptive_sampling: bool = False, filter_width: float = 1.5, max_bounces: int | None = None,
@@ -138,20 +157,7 @@ def setup_cycles(scene: bpy.types.Scene, samples: int = 16, denoise: bool = Fals
     else:
         cyc.device = "CPU"
     cyc.samples = int(samples)
-    if denoise and not denoiser_available():
-        warnings.warn(f"Blender {compat.version_string()}: Cycles was built without OpenImageDenoise; "
-                      "rendering without denoising", RuntimeWarning, stacklevel=2)
-        denoise = False
-    cyc.use_denoising = bool(denoise)
-    if denoise and hasattr(cyc, "denoiser"):
-        cyc.denoiser = "OPENIMAGEDENOISE"
-    if denoise_prefilter not in ("ACCURATE", "FAST", "NONE"):
-        raise ValueError(f"setup_cycles: denoise_prefilter={denoise_prefilter!r} must be ACCURATE, FAST or NONE")
-    cyc.denoising_prefilter = denoise_prefilter
-    if denoise_quality not in ("HIGH", "BALANCED", "FAST"):
-        raise ValueError(f"setup_cycles: denoise_quality={denoise_quality!r} must be HIGH, BALANCED or FAST")
-    if hasattr(cyc, "denoising_quality"):
-        cyc.denoising_quality = denoise_quality
+    denoise = _set_denoiser(cyc, denoise, denoise_prefilter, denoise_quality)
     if light_tree is not None and hasattr(cyc, "use_light_tree"):
         cyc.use_light_tree = bool(light_tree)
     cyc.seed = int(seed)

@@ -100,3 +100,35 @@ def redirect_output(log_path: str | Path) -> Iterator[TextIO]:
             os.close(orig)
         os.close(log_fd)
         terminal.close()
+
+
+_EXIT_LOG: list[Path] = []
+
+
+def redirect_output_at_exit(log_path: str | Path) -> None:
+    """At interpreter exit, send file descriptors 1 and 2 to ``log_path`` (appended; the latest
+    path given wins, the null device if it is gone).
+
+    bpy prints its own teardown messages (4.2: ``Error: Not freed memory blocks: ...``) after
+    every Python-level output is done; this keeps them out of the terminal and in the log.
+    """
+    import atexit
+
+    if not _EXIT_LOG:
+        atexit.register(_redirect_at_exit)
+    _EXIT_LOG[:] = [Path(log_path)]
+
+
+def _redirect_at_exit() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    try:
+        fd = os.open(_EXIT_LOG[0], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    except OSError:
+        fd = os.open(os.devnull, os.O_WRONLY)
+    for target in (1, 2):
+        os.dup2(fd, target)
+    os.close(fd)

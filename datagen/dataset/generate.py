@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from datagen.core.blender_process import blender_command, blender_env, redirect_output
+from datagen.core.blender_process import blender_command, blender_env, redirect_output, redirect_output_at_exit
 from datagen.core.paths import REPO_ROOT
 from datagen.dataset import console
 from datagen.dataset import reader as dataset_io
@@ -134,6 +134,7 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
     log = console.log_path(out, shard)
     print(f"Blender log: {log}", file=sys.stderr, flush=True)
     done = _done(out, _ids(indices))
+    redirect_output_at_exit(log)  # bpy's own teardown lines go to the log too
     with redirect_output(log) as terminal:
         progress = console.Progress(len(indices), done, out.name, stream=terminal)
         try:

@@ -39,6 +39,9 @@ def test_presets_load(preset: str) -> None:
         ("[camera]\ncalibration_size = 'big'\n", r"camera\.calibration_size must be 'native' or 'render'"),
         ("[camera]\ncalibration_fov_deg = 300\n", r"camera\.calibration_fov_deg must be in \[0, 220\]"),
         ("[camera]\ncalibration_mask_valid = 'grey'\n", r"camera\.calibration_mask_valid must be"),
+        ("[motion]\ncategories = ['walk', 'flying']\n", r"motion\.categories must be a list from walk, run"),
+        ("[motion]\nbalance = 'frames'\n", r"motion\.balance must be 'take', 'category' or 'file'"),
+        ("[motion]\nsplit = 'val'\n", r"motion\.split must be 'all', 'train' or 'test'"),
         ("not toml = = 3", "not valid TOML"),
     ],
 )

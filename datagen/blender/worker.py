@@ -116,7 +116,7 @@ def run_indices(cfg: dict[str, Any], out_dir: Path, seed: int, indices: Sequence
     out_dir = Path(out_dir)
     clips = resolve_clips(cfg)
     done = set(dataset_io.existing_ids(out_dir, valid_only=True))
-    clip_of = {i: str(sample_clip(clips, seed, i)) for i in indices if sample_id(i) not in done}
+    clip_of = {i: str(sample_clip(cfg, clips, seed, i)) for i in indices if sample_id(i) not in done}
     order = sorted(clip_of, key=lambda i: (clip_of[i], i))
     timings: list[dict[str, float]] = []
     stage = None

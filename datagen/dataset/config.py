@@ -66,8 +66,12 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "mount_jitter_m": 0.01,       # egocentric: random mount shift (each axis)
     },
     "motion": {
-        "clips": ["mocap/cmu_bvh_mb/*.bvh", "mocap/cmu_asfamc/*.amc"],  # globs, data dir relative or absolute
-        "exclude": [],                # globs to leave out (e.g. held-out test clips)
+        # globs, data dir relative or absolute (** = any subfolders): every shared BVH and AMC take
+        "clips": ["mocap/cmu_bvh_mb/*.bvh", "mocap/cmu_asfamc/**/*.amc", "mocap/cmu_bvh_daz/*.bvh"],
+        "exclude": [],                # globs to leave out
+        "categories": [],             # only takes in these categories (datagen/mocap/categories.json); [] = all
+        "balance": "take",            # draw uniformly over: take (a take in two formats counts once) | category | file
+        "split": "all",               # all | train (no held-out take) | test (only them): dataset/held_out.json
         "frame_step": 4,              # candidate frames: every n-th
     },
     "body": {
@@ -173,6 +177,15 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     m = cfg["motion"]
     if not isinstance(m["clips"], list) or not m["clips"] or not all(isinstance(g, str) for g in m["clips"]):
         raise ConfigError(f"{path}: motion.clips must be a non-empty list of file globs")
+    from datagen.mocap.index import category_names
+
+    if not isinstance(m["categories"], list) or any(c not in category_names() for c in m["categories"]):
+        raise ConfigError(f"{path}: motion.categories must be a list from {', '.join(category_names())}, "
+                          f"got {m['categories']!r}")
+    if m["balance"] not in ("take", "category", "file"):
+        raise ConfigError(f"{path}: motion.balance must be 'take', 'category' or 'file', got {m['balance']!r}")
+    if m["split"] not in ("all", "train", "test"):
+        raise ConfigError(f"{path}: motion.split must be 'all', 'train' or 'test', got {m['split']!r}")
     if not isinstance(m["frame_step"], int) or m["frame_step"] < 1:
         raise ConfigError(f"{path}: motion.frame_step must be a positive integer, got {m['frame_step']!r}")
     kinds = ("mannequin", "makehuman", "quaternius")

@@ -9,6 +9,7 @@ sharded, resumed or spread over machines.
 from __future__ import annotations
 
 import glob
+import json
 import math
 from functools import lru_cache
 from pathlib import Path
@@ -21,6 +22,7 @@ from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import CameraModel, KannalaBrandt, Pinhole, from_dict
 from datagen.core.paths import data_dir
 from datagen.dataset.rigs import VIEWS16
+from datagen.mocap.index import category_names, read_index, take_categories, take_id
 
 
 class PlanError(ValueError):
@@ -48,12 +50,48 @@ def resolve_clips(cfg: dict[str, Any]) -> list[Path]:
             out.update(Path(p).resolve() for p in glob.glob(full, recursive=True))
         return out
 
-    clips = sorted(p for p in expand(cfg["motion"]["clips"]) - expand(cfg["motion"]["exclude"])
-                   if p.suffix.lower() in (".bvh", ".amc"))
+    m = cfg["motion"]
+    clips = sorted(p for p in expand(m["clips"]) - expand(m["exclude"]) if p.suffix.lower() in (".bvh", ".amc"))
     if not clips:
-        raise PlanError(f"no motion files (.bvh/.amc) match motion.clips = {cfg['motion']['clips']} "
+        raise PlanError(f"no motion files (.bvh/.amc) match motion.clips = {m['clips']} "
                         f"(data directory {data_dir()})")
+    held_out = set(held_out_takes())
+    if m["split"] == "train":
+        clips = [p for p in clips if take_id(p) not in held_out]
+    elif m["split"] == "test":
+        clips = [p for p in clips if take_id(p) in held_out]
+    if m["categories"]:
+        index = read_index()
+        clips = [p for p in clips if set(take_categories(p, index)) & set(m["categories"])]
+    if not clips:
+        raise PlanError(f"no motion file of motion.clips = {m['clips']} is in motion.split = {m['split']!r} and "
+                        f"motion.categories = {m['categories']}")
     return clips
+
+
+HELD_OUT_FILE = Path(__file__).resolve().parent / "held_out.json"
+
+
+@lru_cache(maxsize=1)
+def held_out_takes() -> tuple[str, ...]:
+    """The default held-out CMU takes (``held_out.json``): ``motion.split = "test"`` renders only these."""
+    return tuple(json.loads(HELD_OUT_FILE.read_text(encoding="utf-8"))["takes"])
+
+
+@lru_cache(maxsize=8)
+def _clip_groups(clips: tuple[Path, ...], balance: str) -> list[list[list[Path]]]:
+    """``clips`` as groups to draw from: [category][take][file] (one category for ``take``)."""
+    takes: dict[str, list[Path]] = {}
+    for p in clips:
+        takes.setdefault(take_id(p), []).append(p)
+    if balance == "take":
+        return [[takes[t] for t in sorted(takes)]]
+    index = read_index()
+    cats: dict[str, list[list[Path]]] = {}
+    for t in sorted(takes):
+        for cat in take_categories(takes[t][0], index):
+            cats.setdefault(cat, []).append(takes[t])
+    return [cats[c] for c in category_names() if c in cats]
 
 
 @lru_cache(maxsize=8)
@@ -135,13 +173,20 @@ def sample_intrinsics(cfg: dict[str, Any], rng: np.random.Generator) -> CameraMo
     return model
 
 
-def _draw_clip(rng: np.random.Generator, clips: list[Path]) -> Path:
-    return clips[int(rng.integers(len(clips)))]
+def _draw_clip(rng: np.random.Generator, clips: list[Path], balance: str) -> Path:
+    """A motion file: uniform over files (``balance = "file"``), over takes (then their files), or over
+    categories (then their takes, then files)."""
+    if balance == "file":
+        return clips[int(rng.integers(len(clips)))]
+    groups = _clip_groups(tuple(clips), balance)
+    takes = groups[int(rng.integers(len(groups)))] if len(groups) > 1 else groups[0]
+    files = takes[int(rng.integers(len(takes)))]
+    return files[int(rng.integers(len(files)))] if len(files) > 1 else files[0]
 
 
-def sample_clip(clips: list[Path], global_seed: int, index: int) -> Path:
-    """The clip of sample ``index`` (the plan's first draw) without planning the rest (no file is read)."""
-    return _draw_clip(np.random.default_rng(sample_seed(global_seed, index)), clips)
+def sample_clip(cfg: dict[str, Any], clips: list[Path], global_seed: int, index: int) -> Path:
+    """The clip of sample ``index`` (the plan's first draws) without planning the rest (no file is read)."""
+    return _draw_clip(np.random.default_rng(sample_seed(global_seed, index)), clips, cfg["motion"]["balance"])
 
 
 def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index: int) -> dict[str, Any]:
@@ -149,7 +194,7 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
     seed = sample_seed(global_seed, index)
     rng = np.random.default_rng(seed)
     c, m, b, lt, bg = cfg["camera"], cfg["motion"], cfg["body"], cfg["lights"], cfg["background"]
-    clip = _draw_clip(rng, clips)
+    clip = _draw_clip(rng, clips, m["balance"])
     n, skip = clip_frames(str(clip))
     candidates = np.arange(skip, n, m["frame_step"])
     frame = int(candidates[rng.integers(len(candidates))])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import colorsys
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import bpy
@@ -43,6 +44,7 @@ class SampleScene:
     frame: int
     joint_names: list[str]
     joints_world: np.ndarray
+    appearance: dict[str, Any]
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -101,8 +103,36 @@ def _new_material(name: str, colour: tuple[float, float, float], roughness: floa
     return mat
 
 
-def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind: str, seed: int) -> None:
-    """Skin tone and clothing colours from ``seed`` (mannequin: its own materials; others: tinted)."""
+@lru_cache(maxsize=1)
+def _skins() -> list[Any]:
+    from datagen.bodies.skins import list_skins
+
+    return list_skins()
+
+
+def _skin_material(name: str, skin: Any) -> bpy.types.Material:
+    """A Principled material whose base colour is the skin's texture (base mesh UVs) times its colour.
+
+    The image is loaded once per process and kept (fake user) for the next samples."""
+    mat = _new_material(name, (1.0, 1.0, 1.0), 0.5)
+    nt = mat.node_tree
+    image = bpy.data.images.load(str(skin.diffuse_texture), check_existing=True)
+    image.use_fake_user = True
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tint = nt.nodes.new("ShaderNodeVectorMath")  # texture x diffuseColor, per channel
+    tint.operation = "MULTIPLY"
+    tint.inputs[1].default_value = tuple(skin.diffuse_color)
+    bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
+    nt.links.new(tex.outputs["Color"], tint.inputs[0])
+    nt.links.new(tint.outputs["Vector"], bsdf.inputs["Base Color"])
+    mat["posesynth_skin"] = skin.name
+    return mat
+
+
+def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind: str, seed: int) -> dict[str, Any]:
+    """Skin and clothing colours from ``seed`` (mannequin: its own materials; MakeHuman: one of the shared
+    skins, textured; others: tinted). Returns what the label records: ``{"skin": name or None}``."""
     rng = np.random.default_rng(seed)
     if kind == "mannequin":
         from datagen.blender.mannequin import apply_appearance as mannequin_appearance
@@ -112,14 +142,18 @@ def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind
         for mat in mannequin_mesh(arm).data.materials:
             if mat is not None and mat.get("posesynth_material_group") in ("upper_clothing", "lower_clothing"):
                 _clothing_texture(mat, rng)
-        return
+        return {"skin": None}
     from datagen.bodies.appearance import sample_skin_tone
 
     skin = tuple(float(c) for c in sample_skin_tone(rng)[0])
+    skins = _skins() if kind == "makehuman" else []
+    chosen = skins[int(rng.integers(len(skins)))] if skins else None
     for mesh_obj in meshes:
         mats = [s.material for s in mesh_obj.material_slots if s.material is not None]
-        if not mats:  # the MakeHuman base mesh has no material: one skin material
-            mesh_obj.data.materials.append(_new_material(f"{arm.name}_skin", skin, 0.5))
+        if not mats:  # the MakeHuman base mesh has no material: a MakeHuman skin, else a skin colour
+            mat = (_skin_material(f"{arm.name}_skin", chosen) if chosen is not None
+                   else _new_material(f"{arm.name}_skin", skin, 0.5))
+            mesh_obj.data.materials.append(mat)
             continue
         for mat in mats:
             compat.ensure_material_nodes(mat)
@@ -128,6 +162,7 @@ def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind
                 continue
             h, s, v = rng.uniform(), rng.uniform(0.2, 0.8), rng.uniform(0.1, 0.8)
             bsdf.inputs["Base Color"].default_value = (*colorsys.hsv_to_rgb(h, s, v), 1.0)
+    return {"skin": chosen.name if chosen is not None else None}
 
 
 def _clothing_texture(mat: bpy.types.Material, rng: np.random.Generator) -> None:
@@ -389,7 +424,7 @@ class SampleStage:
         ensure_part_ids(arm, bone_map, meshes)
         for m in meshes:
             m.pass_index = PERSON_PASS_INDEX
-        apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]))
+        appearance = apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]))
         for m in meshes:  # part labels from the beauty render's Material Index pass
             split_materials_by_part(m)
         motion = load_motion(plan["clip"])
@@ -404,7 +439,7 @@ class SampleStage:
         self.set_world(plan["background"])
         self.set_floor(plan["background"])
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
-        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints)
+        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance)
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

@@ -60,6 +60,7 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
                         passes=("rgb", "depth", "mask", "parts"), supersample=float(r["supersample"]))
     t_render = time.perf_counter()
     names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
+    appearance = dict(sample.appearance)
 
     def write(out_dir: Path) -> float:
         t_write = time.perf_counter()
@@ -73,7 +74,7 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             depth=np.where(depth > 0, depth, np.inf), person=person, parts=part_ids,
             joint_parts=parts.joint_part_ids(names),
             body={"kind": plan["body"]["kind"], "height_m": plan["body"]["height_m"], "seed": plan["body"]["seed"],
-                  "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio},
+                  "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio, **appearance},
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps)},
             extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},

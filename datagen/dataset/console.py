@@ -116,9 +116,10 @@ class Progress:
 
 
 @contextmanager
-def warnings_once(report: Callable[[str], None]) -> Iterator[list[str]]:
-    """Route Python warnings to ``report`` as ``warning: TEXT`` lines; yields the distinct texts so far."""
-    seen: list[str] = []
+def warnings_once(report: Callable[[str], None], seen: list[str] | None = None) -> Iterator[list[str]]:
+    """Route Python warnings to ``report`` as ``warning: TEXT`` lines; yields the distinct texts so far
+    (``seen``, appended to before ``report`` is called)."""
+    seen = [] if seen is None else seen
     previous = warnings.showwarning
 
     def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:

@@ -137,15 +137,22 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
     redirect_output_at_exit(log)  # bpy's own teardown lines go to the log too
     with redirect_output(log) as terminal:
         progress = console.Progress(len(indices), done, out.name, stream=terminal)
+        seen: list[str] = []
+
+        def report(line: str) -> None:  # on the terminal, and in the status file for a parent process
+            progress.message(line)
+            console.write_status(out, shard, warnings=list(seen))
+
         try:
-            with console.warnings_once(progress.message) as seen:
+            with console.warnings_once(report, seen):
                 try:
                     device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
                 except ValueError as exc:
                     console.write_status(out, shard, error=str(exc), warnings=list(seen))
                     raise
                 progress.message(f"rendering on {device.describe()}")
-                console.write_status(out, shard, device=device.to_dict(), blender=_blender_version(), error=None)
+                console.write_status(out, shard, device=device.to_dict(), device_text=device.describe(),
+                                     blender=_blender_version(), error=None)
                 try:
                     rendered = run_indices(cfg, out, seed, indices, progress=lambda i, t: progress.update(),
                                            device=device)
@@ -202,6 +209,7 @@ def run_shard_in_blender(config: str | Path, out: Path, num: int, seed: int, sha
                 raise GenerateError(f"shard {shard[0]}/{shard[1]}: timed out after {timeout:g} s")
             if progress is not None:
                 progress.set(_done(out, ids))
+                report_statuses(out, progress)  # the device and warnings as soon as the worker says them
             time.sleep(0.5)
     except BaseException:
         if proc.poll() is None:
@@ -216,11 +224,8 @@ def run_shard_in_blender(config: str | Path, out: Path, num: int, seed: int, sha
 def report_statuses(out: Path, progress: console.Progress) -> None:
     """Print the devices and warnings the shards' status files record (each distinct line once)."""
     for status in console.all_statuses(out):
-        device = status.get("device") or {}
-        if device:
-            names = ", ".join(device.get("names") or [])
-            progress.message(f"rendering on {device['device']}" + (f" ({device['backend']}: {names})"
-                                                                   if device.get("backend") else ""))
+        if status.get("device_text"):
+            progress.message(f"rendering on {status['device_text']}")
         for text in status.get("warnings") or []:
             progress.message(f"warning: {text}")
 
@@ -269,6 +274,7 @@ def run_ray(config: str | Path, out: Path, num: int, seed: int, shards: int, add
             ready, pending = ray.wait(pending, timeout=0.5)
             ray.get(ready)
             progress.set(_done(out, ids))
+            report_statuses(out, progress)
         progress.set(_done(out, ids))
         report_statuses(out, progress)
     finally:

@@ -30,7 +30,8 @@ PACKAGE = "posesynth"
 ADDON_FILES = ("__init__.py", "preferences.py", "properties.py", "operators.py", "panels.py",
                "blender_manifest.toml", "README.md")
 #: Non-Python data files of datagen (globs relative to datagen/), as in pyproject's package-data.
-DATAGEN_DATA = ("mocap/skeletons/*.json", "mocap/skeletons/*.md", "bodies/bone_maps/*.json", "dataset/presets/*.toml")
+DATAGEN_DATA = ("mocap/*.json", "mocap/skeletons/*.json", "mocap/skeletons/*.md", "bodies/bone_maps/*.json",
+                "dataset/*.json", "dataset/presets/*.toml")
 
 
 def manifest_version() -> str:

@@ -74,6 +74,11 @@ def test_build_zip_contents(tmp_path: Path) -> None:
         assert must in names, must
     assert not [n for n in names if "__pycache__" in n or n.endswith((".pyc", "build.py")) or "/tests/" in n
                 or n.endswith((".bvh", ".amc", ".obj", ".glb", ".blend"))]
+    # every data file datagen reads at run time travels with it (the fetch manifest is for the CLI only)
+    root = REPO_ROOT / "datagen"
+    data_files = {f"posesynth/datagen/{p.relative_to(root)}" for p in root.rglob("*")
+                  if p.is_file() and p.suffix in (".json", ".toml", ".md") and "core/data" not in p.as_posix()}
+    assert data_files and not data_files - set(names), sorted(data_files - set(names))
     manifest = tomllib.loads(zipfile.ZipFile(zpath).read("posesynth/blender_manifest.toml").decode())
     assert (manifest["schema_version"], manifest["id"], manifest["blender_version_min"]) == ("1.0.0", "posesynth",
                                                                                            "4.2.0")

@@ -167,12 +167,17 @@ def face_values(mesh: bpy.types.Mesh, attribute: str) -> np.ndarray:
     if attr.domain != "POINT":
         raise ValueError(f"mesh {mesh.name!r}: attribute {attribute!r} is on the {attr.domain} domain "
                          "(need FACE or POINT)")
+    return face_majority(mesh, values)
+
+
+def face_majority(mesh: bpy.types.Mesh, vertex_values: np.ndarray) -> np.ndarray:
+    """(F,) int64: per face, the most frequent of its corners' vertex values (lowest on a tie)."""
     corners = np.zeros(len(mesh.loops), dtype=np.int64)
     mesh.loops.foreach_get("vertex_index", corners)
     starts = np.zeros(len(mesh.polygons), dtype=np.int64)
     mesh.polygons.foreach_get("loop_start", starts)
     face_of_corner = np.repeat(np.arange(len(mesh.polygons)), np.diff(np.append(starts, len(corners))))
-    v = values[corners].astype(np.int64)
+    v = np.asarray(vertex_values)[corners].astype(np.int64)
     offset = v.min(initial=0)
     votes = np.zeros((len(mesh.polygons), int(v.max(initial=0) - offset) + 1), dtype=np.int64)
     np.add.at(votes, (face_of_corner, v - offset), 1)
@@ -295,6 +300,7 @@ def _label_render_settings(scene: bpy.types.Scene, view_layer: bpy.types.ViewLay
 
 __all__ = [
     "PART_MATERIALS_PROP",
+    "face_majority",
     "face_values",
     "parts_in_material_index",
     "read_exr",

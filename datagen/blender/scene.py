@@ -19,6 +19,7 @@ import numpy as np
 
 from datagen import mocap
 from datagen.blender import compat
+from datagen.blender.render_passes import face_majority, split_materials_by_part
 from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, load_bone_map
 from datagen.dataset import parts
@@ -83,15 +84,8 @@ def ensure_part_ids(arm: bpy.types.Object, bone_map: BoneMap, meshes: list[bpy.t
                 if name in bone_part and g.weight > best_w[v.index]:
                     best_w[v.index], best_p[v.index] = g.weight, bone_part[name]
         # per face (the majority of its corners), so that every face renders one part in the part pass
-        corners = np.zeros(len(mesh.loops), dtype=np.int64)
-        mesh.loops.foreach_get("vertex_index", corners)
-        starts = np.zeros(len(mesh.polygons), dtype=np.int64)
-        mesh.polygons.foreach_get("loop_start", starts)
-        face_of_corner = np.repeat(np.arange(len(mesh.polygons)), np.diff(np.append(starts, len(corners))))
-        votes = np.zeros((len(mesh.polygons), len(parts.PART_NAMES) + 1), dtype=np.int64)
-        np.add.at(votes, (face_of_corner, best_p[corners]), 1)
         attr = mesh.attributes.new("part_id", "INT", "FACE")
-        attr.data.foreach_set("value", votes.argmax(axis=1).astype(np.int32))
+        attr.data.foreach_set("value", face_majority(mesh, best_p).astype(np.int32))
 
 
 def _new_material(name: str, colour: tuple[float, float, float], roughness: float) -> bpy.types.Material:
@@ -410,8 +404,6 @@ class SampleStage:
 
     def build(self, plan: dict[str, Any]) -> SampleScene:
         """The scene of ``plan``: the posed, dressed body, lights, world and floor."""
-        from datagen.blender.render_passes import split_materials_by_part
-
         self.clear_body()
         arm = self._new_body(plan["body"])
         meshes = _meshes(arm)

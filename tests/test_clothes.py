@@ -1,0 +1,244 @@
+"""MakeHuman clothes: the .mhclo reader and its errors, the proxy fitting against the garments' own .obj
+files (the oracle), the weight transfer, and (bpy) the clothes in Blender and in dataset samples.
+
+Oracle: a garment's .obj holds its vertices on the body it was authored on, so fitting the .mhclo to
+that body must give the .obj back. The shipped garments were not authored on the raw ``base.obj``
+(their ``x/y/z_scale`` distances do not match it): ``male_worksuit01`` was authored on MakeHuman's
+default human (every macro 0.5; its scale factors are exactly 1 there) with its feet on the ground,
+and it comes back to 10 µm after one constant shift; the other suits match MakeHuman's default male
+(gender 1) or female (gender 0) to about half a centimetre, the shoes the default male to 2.6 mm.
+"""
+
+from __future__ import annotations
+
+import gzip
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from datagen.bodies import makehuman as ba
+from datagen.bodies.assets import BodyAssetError, asset_path
+from datagen.bodies.clothes import (
+    BASE_VERTICES,
+    clothes_weights,
+    fit_clothes,
+    hidden_body_vertices,
+    list_clothes,
+    load_clothes,
+    read_mhclo,
+    scale_matrix,
+)
+from datagen.core.paths import data_dir
+
+#: The items the tests read (a fixed list: the tests do not grow with the data folder).
+ITEMS = ("female_casualsuit01", "female_elegantsuit01", "female_sportsuit01", "male_casualsuit04",
+         "male_casualsuit06", "male_elegantsuit01", "male_worksuit01", "shoes01", "shoes02")
+MACRO_DIR = "bodies/makehuman/targets/macrodetails"
+
+
+@lru_cache(maxsize=1)
+def base() -> np.ndarray:
+    return ba.read_obj(asset_path(ba.MAKEHUMAN_FILES["mesh"])).vertices
+
+
+@lru_cache(maxsize=4)
+def default_human(gender: float) -> np.ndarray:
+    """MakeHuman's default human of ``gender`` (age 25, average muscle and weight, ethnic shares 1/3), base.obj
+    frame. Uses datagen.bodies.mh_shape where the shapes work is merged; else sums its 8 macro targets."""
+    try:
+        from datagen.bodies.mh_shape import MacroShape, shaped_vertices  # type: ignore[import-not-found]
+    except ImportError:
+        pass
+    else:
+        return shaped_vertices(MacroShape(gender=gender))
+    out = base().copy()
+    poles = {"female": 1.0 - gender, "male": gender}
+    for sex, w in poles.items():
+        names = [(f"{e}-{sex}-young.target.gz", w / 3) for e in ("african", "asian", "caucasian")]
+        names.append((f"universal-{sex}-young-averagemuscle-averageweight.target.gz", w))
+        for name, weight in names:
+            if weight == 0:
+                continue
+            with gzip.open(asset_path(f"{MACRO_DIR}/{name}"), "rt") as fh:
+                lines = [line for line in fh if line.strip() and not line.startswith("#")]
+            if not lines:  # MakeHuman's average targets may be empty
+                continue
+            rows = np.loadtxt(lines, ndmin=2)
+            out[rows[:, 0].astype(int)] += weight * rows[:, 1:4]
+    return out
+
+
+def residual(name: str, vertices: np.ndarray, shift: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per-vertex distance (dm) between the item fitted to ``vertices`` and its .obj; with ``shift`` after the
+    median translation (returned too)."""
+    item = load_clothes(name)
+    diff = fit_clothes(item, vertices) - ba.read_obj(item.obj_file).vertices
+    t = np.median(diff, axis=0) if shift else np.zeros(3)
+    return np.linalg.norm(diff - t, axis=1), t
+
+
+# =========================================================================== reader
+
+
+def test_list_and_read_the_shared_clothes() -> None:
+    infos = {c.name: c for c in list_clothes()}
+    assert set(ITEMS) <= set(infos) and list(infos) == sorted(infos)
+    assert {n for n in ITEMS if infos[n].is_shoes} == {"shoes01", "shoes02"}
+    suit = read_mhclo(infos["male_casualsuit04"].path)
+    assert suit.tags == ("male", "casual") and suit.z_depth == 50 and not suit.is_shoes
+    assert suit.obj_file.name == "male_casualsuit04.obj" and suit.material_file.name == "male_casualsuit04.mhmat"
+    assert suit.refs.shape == suit.weights.shape == suit.offsets.shape == (1696, 3)
+    assert suit.refs[0].tolist() == [17374, 17384, 17461]
+    np.testing.assert_allclose(suit.weights[0], [0.40838, 0.34589, 0.24573])
+    np.testing.assert_allclose(suit.offsets[0], [0.07926, 0.06755, -0.13968])
+    assert [(s.axis, s.v1, s.v2, s.distance) for s in suit.scales] == [(0, 5399, 11998, 1.434), (1, 791, 881, 2.4098),
+                                                                        (2, 962, 5320, 2.0001)]
+    assert len(suit.delete_verts) == 5026 and np.all(np.diff(suit.delete_verts) > 0)
+    shoes = read_mhclo(infos["shoes01"].path)
+    assert shoes.is_shoes and shoes.z_depth == 5 and shoes.weights_file.name == "shoes01.mhw"
+    for name in ITEMS:  # every garment vertex has its reference line, in the .obj's order
+        item = load_clothes(name)
+        assert len(item.refs) == len(ba.read_obj(item.obj_file).vertices)
+        np.testing.assert_allclose(item.weights.sum(axis=1), 1.0, atol=2e-5)
+
+
+def _write(tmp_path: Path, body: str) -> Path:
+    folder = tmp_path / "item"
+    folder.mkdir(exist_ok=True)
+    (folder / "item.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    path = folder / "item.mhclo"
+    path.write_text("name item\nobj_file item.obj\n" + body)
+    return path
+
+
+def test_single_vertex_references_and_delete_ranges(tmp_path: Path) -> None:
+    item = read_mhclo(_write(tmp_path, "x_scale 0 1 2.0\nverts 0\n5\n1 2 3 0.5 0.25 0.25\n"
+                                       "1 2 3 0.2 0.3 0.5 0.1 0.2 0.3\n\ndelete_verts\n4 - 6 9\n2\n"))
+    assert item.refs.tolist() == [[5, 5, 5], [1, 2, 3], [1, 2, 3]]
+    assert item.weights[0].tolist() == [1.0, 0.0, 0.0] and item.offsets[1].tolist() == [0.0, 0.0, 0.0]
+    assert item.delete_verts.tolist() == [2, 4, 5, 6, 9] and item.z_depth == 50
+    B = np.random.default_rng(0).normal(size=(BASE_VERTICES, 3))
+    fitted = fit_clothes(item, B)
+    np.testing.assert_allclose(fitted[0], B[5])
+    sx = abs(B[0, 0] - B[1, 0]) / 2.0
+    np.testing.assert_allclose(fitted[2], 0.2 * B[1] + 0.3 * B[2] + 0.5 * B[3] + [0.1 * sx, 0.2, 0.3])
+    np.testing.assert_allclose(np.diag(scale_matrix(item, B)), [sx, 1.0, 1.0])
+    with pytest.raises(ValueError, match=r"base_vertices must be \(19158, 3\)"):
+        fit_clothes(item, B[:100])
+
+
+@pytest.mark.parametrize(("body", "expected"), [
+    ("verts 0\n1 2 3 0.5 0.5\n", r"item\.mhclo, line 4: a reference line needs .*got 5"),
+    ("verts 0\n1 2 x 0.5 0.5 0\n", r"line 4: reference vertex 'x' is not an integer"),
+    ("verts 0\n1 2 3 0.5 a 0\n", r"line 4: reference weight 'a' is not a number"),
+    ("y_scale 1 2\nverts 0\n1\n", r"line 3: y_scale needs 'v1 v2 distance'"),
+    ("z_scale 1 2 0\nverts 0\n1\n", r"line 3: z_scale distance must be positive"),
+    ("verts 0\n1\ndelete_verts\n5 - 3\n", r"line 6: delete_verts range 5 - 3 runs backwards"),
+    ("verts 0\n1\ndelete_verts\n5 -\n", r"line 6: delete_verts range '5 -' has no end"),
+    ("verts 0\n19158\n", r"base-mesh vertex 19158 is outside 0\.\.19157"),
+    ("material nothing.mhmat\nverts 0\n1\n", r"line 3: material 'nothing\.mhmat' not found"),
+    ("frobnicate 1\n", r"line 3: unknown key 'frobnicate'"),
+    ("z_depth\n", r"line 3: z_depth '' is not an integer"),
+    ("tag shoes\n", r"item\.mhclo: no 'verts' block"),
+])
+def test_bad_mhclo_names_the_file_and_line(tmp_path: Path, body: str, expected: str) -> None:
+    with pytest.raises(BodyAssetError, match=expected):
+        read_mhclo(_write(tmp_path, body))
+
+
+def test_missing_obj_and_unknown_item(tmp_path: Path) -> None:
+    path = tmp_path / "x" / "x.mhclo"
+    path.parent.mkdir()
+    path.write_text("name x\nverts 0\n1\n")
+    with pytest.raises(BodyAssetError, match=r"x\.mhclo: no 'obj_file' line"):
+        read_mhclo(path)
+    path.write_text("obj_file x.obj\nverts 0\n1\n")
+    with pytest.raises(BodyAssetError, match=r"x\.mhclo, line 1: obj_file 'x\.obj' not found"):
+        read_mhclo(path)
+    with pytest.raises(BodyAssetError, match=r"no clothing item 'nothing'.*known: .*shoes01"):
+        load_clothes("nothing")
+    assert list_clothes(tmp_path) == []
+
+
+# =========================================================================== the oracle
+
+
+def test_the_worksuit_fits_the_default_human_exactly() -> None:
+    """Fitted to MakeHuman's default human, male_worksuit01 is its .obj moved down by the 8.18 dm from the
+    ground to the base mesh's origin: 10 µm after that shift. Its offset scale is 1 there (the authoring body)."""
+    item = load_clothes("male_worksuit01")
+    human = default_human(0.5)
+    np.testing.assert_allclose(np.diag(scale_matrix(item, human)), 1.0, atol=2e-4)
+    r, t = residual("male_worksuit01", human, shift=True)
+    np.testing.assert_allclose(t, [0.0, -8.183, 0.0], atol=2e-3)  # dm: the .obj stands on y = 0
+    assert r.max() < 1e-3, r.max()  # dm (measured 1.0e-4 dm = 10 µm)
+
+
+@pytest.mark.parametrize(("name", "gender", "mean_dm", "max_dm"), [
+    ("female_casualsuit01", 0.0, 0.05, 0.17), ("female_elegantsuit01", 0.0, 0.05, 0.28),
+    ("female_sportsuit01", 0.0, 0.05, 0.17), ("male_casualsuit04", 1.0, 0.07, 0.17),
+    ("male_casualsuit06", 1.0, 0.05, 0.19), ("male_elegantsuit01", 1.0, 0.06, 0.21),
+    ("shoes01", 1.0, 0.03, 0.07), ("shoes02", 1.0, 0.03, 0.07),
+])
+def test_the_other_items_fit_their_default_human(name: str, gender: float, mean_dm: float, max_dm: float) -> None:
+    """The others were authored on shapes close to MakeHuman's default male or female: fitted to it they
+    come back to a few millimetres on average (after the small shift of the authoring frame)."""
+    r, t = residual(name, default_human(gender), shift=True)
+    assert np.abs(t).max() < 0.25 and r.mean() < mean_dm and r.max() < max_dm, (t, r.mean(), r.max())
+
+
+def test_fitting_follows_the_body() -> None:
+    """Fitted to the raw base mesh (the body PoseSynth builds) each garment lands within a few cm of its .obj,
+    and moving the body moves the fit with it (a shift to the 1e-5 of the weight sums; a scale through S too)."""
+    B = base()
+    for name in ITEMS:
+        r, _ = residual(name, B)
+        assert r.mean() < (8.5 if name == "male_worksuit01" else 0.75), (name, r.mean())  # dm
+    item = load_clothes("male_casualsuit04")
+    fitted = fit_clothes(item, B)
+    shift = np.array([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(fit_clothes(item, B + shift), fitted + shift, atol=1e-4)
+    np.testing.assert_allclose(fit_clothes(item, 1.1 * B), 1.1 * fitted, atol=1e-12)  # offsets scale with S
+
+
+# =========================================================================== weights and hidden skin
+
+
+def test_weights_are_transferred_and_normalised() -> None:
+    body = ba.read_weights(asset_path(ba.MAKEHUMAN_FILES["weights"]))
+    rig = [b.name for b in ba.read_rig(asset_path(ba.MAKEHUMAN_FILES["rig"]))]
+    for name in ("male_casualsuit04", "shoes01"):
+        item = load_clothes(name)
+        w = clothes_weights(item, {b: body[b] for b in rig})
+        assert list(w) == rig
+        total = np.zeros(len(item.refs))
+        for idx, values in w.values():
+            np.add.at(total, idx, values)
+            assert np.all(values > 0)
+        np.testing.assert_allclose(total, 1.0, atol=1e-12)
+        fitted = fit_clothes(item, base())
+        if name == "shoes01":  # the shoes' .mhw names MakeHuman's default skeleton: transferred instead
+            feet = {b for b in rig if "Foot" in b or "Toe" in b or "Leg" in b}
+            assert {b for b, (idx, _) in w.items() if len(idx)} <= feet
+            idx, values = w["LeftFoot"]  # base mesh x = the body's left
+            assert len(idx) > 300 and np.all(fitted[idx, 0] > 0)
+        else:  # sleeves follow the arms: the left upper-arm bone weights only left-side vertices
+            idx, values = w["LeftArm"]
+            assert len(idx) > 200 and np.average(fitted[idx, 0], weights=values) > 1.5  # dm, left of the chest
+
+
+def test_hidden_body_vertices_map_through_source_index() -> None:
+    item = load_clothes("male_casualsuit04")
+    source = np.arange(13380)  # the built body keeps base.obj's first 13380 vertices
+    hidden = hidden_body_vertices([item], source)
+    assert np.array_equal(hidden, item.delete_verts[item.delete_verts < 13380])
+    both = hidden_body_vertices([item, load_clothes("shoes01")], source[::2])
+    assert np.array_equal(source[::2][both], np.intersect1d(np.concatenate(
+        [item.delete_verts, load_clothes("shoes01").delete_verts]), source[::2]))
+    assert hidden_body_vertices([], source).size == 0
+
+
+def test_data_dir_is_the_shared_one() -> None:
+    assert (data_dir() / "bodies/makehuman/clothes").is_dir()

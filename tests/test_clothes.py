@@ -242,3 +242,79 @@ def test_hidden_body_vertices_map_through_source_index() -> None:
 
 def test_data_dir_is_the_shared_one() -> None:
     assert (data_dir() / "bodies/makehuman/clothes").is_dir()
+
+
+# =========================================================================== Blender (bpy)
+
+
+def _evaluated(mesh_obj: object) -> np.ndarray:
+    from tests.blender_scripts.bodies_check import _evaluated_coords
+
+    return _evaluated_coords(mesh_obj)
+
+
+def _nearest(points: np.ndarray, cloud: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index into ``cloud`` and distance of each point's nearest neighbour (chunked brute force)."""
+    idx, dist = np.zeros(len(points), dtype=np.int64), np.zeros(len(points))
+    c2 = (cloud ** 2).sum(axis=1)
+    for s in range(0, len(points), 512):
+        p = points[s:s + 512]
+        d2 = (p ** 2).sum(axis=1)[:, None] + c2[None, :] - 2.0 * p @ cloud.T
+        idx[s:s + 512] = d2.argmin(axis=1)
+        dist[s:s + 512] = np.sqrt(np.maximum(d2[np.arange(len(p)), idx[s:s + 512]], 0.0))
+    return idx, dist
+
+
+@pytest.mark.bpy
+def test_clothes_in_blender_follow_every_pose() -> None:
+    """Built garments are the body's meshes (identity transforms, weights summing to 1, UVs, textured material),
+    hide the skin they cover, and stay on the skin when the body is posed (T-pose, bent forearm and knee)."""
+    bpy = pytest.importorskip("bpy")
+    from datagen.blender import bodies
+    from datagen.blender import clothes as bc
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm = bodies.build_makehuman()
+    (body,) = bodies.body_meshes(arm)
+    garments = bc.build_clothes(arm, ["male_casualsuit06", "shoes01"])
+    assert bodies.body_meshes(arm) == sorted([body, *garments], key=lambda o: o.name)
+    rig = [b.name for b in arm.data.bones]
+    for g in garments:
+        assert g.parent == arm and np.allclose(np.array(g.matrix_world), np.eye(4))
+        W = bodies.vertex_weights(g, rig)
+        np.testing.assert_allclose(W.sum(axis=1), 1.0, atol=1e-5)
+        assert "UVMap" in g.data.uv_layers and g.data.polygons[0].use_smooth
+        (mat,) = g.data.materials
+        (tex,) = [n for n in mat.node_tree.nodes if n.type == "TEX_IMAGE"]
+        assert Path(tex.image.filepath).name == f"{g[bc.CLOTHES_PROP]}_diffuse.png"
+    # the covered skin: the Mask modifier drops the delete_verts of both items from the render
+    hidden = hidden_body_vertices(bc.items(["male_casualsuit06", "shoes01"]), bc.source_index())
+    gi = body.vertex_groups[bc.HIDDEN_GROUP].index
+    members = [v.index for v in body.data.vertices if any(g.group == gi for g in v.groups)]
+    assert members == hidden.tolist() and len(hidden) > 4000
+    shown = len(_evaluated(body))
+    assert shown == len(body.data.vertices) - len(hidden)
+    mask = body.modifiers[bc.MASK_MODIFIER]
+    mask.show_viewport = False  # measure the whole skin below
+    rest_body = _evaluated(body)
+    rest = [_evaluated(g) for g in garments]
+    assert min(float(r[:, 2].min()) for r in rest) > -0.03  # the soles reach at most 3 cm under the floor
+    bodies.apply_tpose(arm)
+    arm.pose.bones["LeftForeArm"].rotation_euler = (0.0, 0.0, 1.0)
+    arm.pose.bones["RightLeg"].rotation_mode = "XYZ"
+    arm.pose.bones["RightLeg"].rotation_euler = (1.0, 0.0, 0.0)
+    posed_body = _evaluated(body)
+    for g, r in zip(garments, rest, strict=True):
+        posed = _evaluated(g)
+        j, d = _nearest(r, rest_body)  # each garment vertex's nearest skin vertex at rest
+        d_posed = np.linalg.norm(posed - posed_body[j], axis=1)
+        change = np.abs(d_posed - d)
+        moved = np.linalg.norm(posed - r, axis=1)
+        assert moved.max() > 0.2, g.name  # the pose moved the garment ...
+        # ... with the skin: measured p99 5 mm; the few (19 of 3708) beyond 2 cm are the armpits of the T-pose
+        # (up to 7 cm), where the garment's weights (from the tights helper) and the nearest skin's differ
+        q = np.percentile(change, [99, 100])
+        assert q[0] < 0.01 and (change > 0.02).mean() < 0.01 and q[1] < 0.08, (g.name, q)
+    mask.show_viewport = True
+    bc.hide_covered_skin(body, [], bc.source_index())
+    assert bc.MASK_MODIFIER not in body.modifiers and bc.HIDDEN_GROUP not in body.vertex_groups

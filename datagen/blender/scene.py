@@ -18,7 +18,9 @@ import bpy
 import numpy as np
 
 from datagen import mocap
+from datagen.blender import clothes as blender_clothes
 from datagen.blender import compat
+from datagen.blender.clothes import texture_material
 from datagen.blender.render_passes import face_majority, split_materials_by_part
 from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, load_bone_map
@@ -108,18 +110,7 @@ def _skin_material(name: str, skin: Any) -> bpy.types.Material:
     """A Principled material whose base colour is the skin's texture (base mesh UVs) times its colour.
 
     The image is loaded once per process and kept (fake user) for the next samples."""
-    mat = _new_material(name, (1.0, 1.0, 1.0), 0.5)
-    nt = mat.node_tree
-    image = bpy.data.images.load(str(skin.diffuse_texture), check_existing=True)
-    image.use_fake_user = True
-    tex = nt.nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    tint = nt.nodes.new("ShaderNodeVectorMath")  # texture x diffuseColor, per channel
-    tint.operation = "MULTIPLY"
-    tint.inputs[1].default_value = tuple(skin.diffuse_color)
-    bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
-    nt.links.new(tex.outputs["Color"], tint.inputs[0])
-    nt.links.new(tint.outputs["Vector"], bsdf.inputs["Base Color"])
+    mat = texture_material(name, skin.diffuse_texture, skin.diffuse_color, roughness=0.5)
     mat["posesynth_skin"] = skin.name
     return mat
 
@@ -244,6 +235,7 @@ class SampleStage:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         self.scene = bpy.context.scene
         self.templates: dict[str, bpy.types.Object] = {}
+        self.clothes_templates: dict[str, bpy.types.Object] = {}
         self.cameras: dict[str, bpy.types.Object] = {}
         self._body: list[bpy.types.ID] = []
         self._lights: list[bpy.types.Object] = []
@@ -361,6 +353,26 @@ class SampleStage:
             self.templates[kind] = arm
         return self.templates[kind]
 
+    def _clothes_template(self, name: str) -> bpy.types.Object:
+        """Clothing item ``name`` fitted to the MakeHuman template, with part ids, worn by no body."""
+        if name not in self.clothes_templates:
+            arm = self._template("makehuman")
+            coll = bpy.data.collections[TEMPLATE_COLLECTION]
+            (garment,) = blender_clothes.build_clothes(arm, [name], collection=coll, hide_skin=False)
+            ensure_part_ids(arm, load_bone_map(str(arm[BONE_MAP_PROP])), [garment])
+            blender_clothes.detach(garment)  # a sample wears a copy and hides its own skin
+            self.clothes_templates[name] = garment
+        return self.clothes_templates[name]
+
+    def _dress(self, arm: bpy.types.Object, names: list[str]) -> None:
+        """Put the clothing items ``names`` on the (unscaled) MakeHuman copy ``arm`` and hide the skin they cover."""
+        skin = _meshes(arm)
+        for name in names:
+            blender_clothes.attach_copy(self._clothes_template(name), arm, self.scene.collection)
+        hidden = blender_clothes.items(names)
+        for mesh_obj in skin:
+            blender_clothes.hide_covered_skin(mesh_obj, hidden, blender_clothes.source_index())
+
     def _copy_template(self, kind: str) -> bpy.types.Object:
         template = self._template(kind)
         arm = template.copy()
@@ -397,6 +409,8 @@ class SampleStage:
         if body["kind"] == "mannequin":
             return build_body("mannequin", height=float(body["height_m"]), rng=int(body["seed"]))
         arm = self._copy_template(body["kind"])
+        if body.get("clothes"):
+            self._dress(arm, list(body["clothes"]))
         _scale_body(arm, float(body["height_m"]))
         return arm
 

@@ -171,7 +171,22 @@ def _delete_range(path: Path, lineno: int, words: list[str], out: list[np.ndarra
             k += 1
 
 
-def read_mhclo(path: str | Path) -> Clothes:  # long function: one flat loop over the keys of the format
+def _ref_line(path: Path, lineno: int, words: list[str]) -> tuple[tuple[int, ...], tuple[float, ...],
+                                                                   tuple[float, ...]]:
+    """One line of the ``verts`` block: (references, weights, offset); a single index is (v, v, v), (1, 0, 0)."""
+    if len(words) == 1:
+        v = _int(path, lineno, words[0], "reference vertex")
+        return (v, v, v), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    if len(words) not in (6, 9):
+        raise BodyAssetError(f"{path}, line {lineno}: a reference line needs 'v1 v2 v3 w1 w2 w3 "
+                             f"[d1 d2 d3]' (6 or 9 values), got {len(words)}")
+    r = tuple(_int(path, lineno, w, "reference vertex") for w in words[:3])
+    w = tuple(_float(path, lineno, x, "reference weight") for x in words[3:6])
+    d = tuple(_float(path, lineno, x, "offset") for x in words[6:9]) if len(words) == 9 else (0.0, 0.0, 0.0)
+    return r, w, d
+
+
+def read_mhclo(path: str | Path) -> Clothes:
     """Read a ``.mhclo`` file (see the module docstring for the format).
 
     Raises :class:`BodyAssetError` naming the file and the line (or the field) for a malformed
@@ -186,9 +201,9 @@ def read_mhclo(path: str | Path) -> Clothes:  # long function: one flat loop ove
     tags: list[str] = []
     files: dict[str, Path] = {}
     scales: dict[int, ScaleRef] = {}
-    refs: list[tuple[int, int, int]] = []
-    weights: list[tuple[float, float, float]] = []
-    offsets: list[tuple[float, float, float]] = []
+    refs: list[tuple[int, ...]] = []
+    weights: list[tuple[float, ...]] = []
+    offsets: list[tuple[float, ...]] = []
     deleted: list[np.ndarray] = []
     block = ""
     for lineno, line in enumerate(lines, 1):
@@ -220,21 +235,11 @@ def read_mhclo(path: str | Path) -> Clothes:  # long function: one flat loop ove
             block = "delete"
         elif key in _IGNORED:
             continue
-        elif block == "verts" and len(words) == 1:
-            v = _int(path, lineno, key, "reference vertex")
-            refs.append((v, v, v))
-            weights.append((1.0, 0.0, 0.0))
-            offsets.append((0.0, 0.0, 0.0))
         elif block == "verts":
-            if len(words) not in (6, 9):
-                raise BodyAssetError(f"{path}, line {lineno}: a reference line needs 'v1 v2 v3 w1 w2 w3 "
-                                     f"[d1 d2 d3]' (6 or 9 values), got {len(words)}")
-            r = tuple(_int(path, lineno, w, "reference vertex") for w in words[:3])
-            w = tuple(_float(path, lineno, x, "reference weight") for x in words[3:6])
-            d = tuple(_float(path, lineno, x, "offset") for x in words[6:9]) if len(words) == 9 else (0.0, 0.0, 0.0)
-            refs.append(r)  # type: ignore[arg-type]
-            weights.append(w)  # type: ignore[arg-type]
-            offsets.append(d)  # type: ignore[arg-type]
+            r, w, d = _ref_line(path, lineno, words)
+            refs.append(r)
+            weights.append(w)
+            offsets.append(d)
         elif block == "delete":
             _delete_range(path, lineno, words, deleted)
         else:

@@ -318,3 +318,45 @@ def test_clothes_in_blender_follow_every_pose() -> None:
     mask.show_viewport = True
     bc.hide_covered_skin(body, [], bc.source_index())
     assert bc.MASK_MODIFIER not in body.modifiers and bc.HIDDEN_GROUP not in body.vertex_groups
+
+
+# =========================================================================== config and plans
+
+
+def test_config_and_plans_draw_clothes_for_makehuman_only(tmp_path: Path) -> None:
+    from datagen.dataset.config import DEFAULTS, ConfigError, load_config
+    from datagen.dataset.sampling import plan_sample, resolve_clips
+    from tests.generate_checks import small_config
+
+    assert (DEFAULTS["body"]["clothes"], DEFAULTS["body"]["unclothed_p"]) == ("random", 0.1)
+    cfg = load_config(small_config(tmp_path, "external_pinhole"))
+    cfg["body"]["kinds"] = ["makehuman", "mannequin"]
+    clips = resolve_clips(cfg)
+    plans = [plan_sample(cfg, clips, 5, i) for i in range(40)]
+    outfits = {n for n in ITEMS if not n.startswith("shoes")}
+    for p in plans:
+        worn = p["body"]["clothes"]
+        if p["body"]["kind"] != "makehuman":
+            assert worn == []
+        elif worn:
+            assert len(worn) == 2 and worn[0] in outfits and worn[1] in ("shoes01", "shoes02")
+    makehuman = [p["body"]["clothes"] for p in plans if p["body"]["kind"] == "makehuman"]
+    assert len({tuple(w) for w in makehuman}) >= 4 and [] in makehuman  # combinations vary; some wear none
+    # the clothes draw is a stream of its own: every other draw of a plan is as without clothes
+    bare = dict(cfg, body=dict(cfg["body"], clothes="none"))
+    for p in plans:
+        q = plan_sample(bare, clips, 5, p["index"])
+        assert q["body"].pop("clothes") == [] and {**p, "body": {**p["body"], "clothes": None}} == {
+            **q, "body": {**q["body"], "clothes": None}}
+    fixed = dict(cfg, body=dict(cfg["body"], clothes=["male_worksuit01"]))
+    assert {tuple(plan_sample(fixed, clips, 5, i)["body"]["clothes"]) for i in range(6)} <= {("male_worksuit01",), ()}
+    for value, message in [("all", r"body\.clothes must be 'random', 'none' or a list"),
+                           (["nothing"], r"body\.clothes names unknown items \['nothing'\]; known: .*shoes01"),
+                           (["shoes01", "shoes01"], r"body\.clothes lists an item twice")]:
+        path = tmp_path / "c.toml"
+        path.write_text(f"[body]\nclothes = {value!r}\n".replace("'", '"'))
+        with pytest.raises(ConfigError, match=message):
+            load_config(path)
+    path.write_text("[body]\nunclothed_p = 1.5\n")
+    with pytest.raises(ConfigError, match=r"c\.toml: body\.unclothed_p must be a probability"):
+        load_config(path)

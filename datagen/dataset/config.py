@@ -77,6 +77,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "body": {
         "kinds": ["mannequin", "makehuman"],  # mannequin | makehuman | quaternius (no neck or toe joints)
         "height_m": [1.55, 1.95],     # standing height range (every body is scaled to it)
+        # MakeHuman bodies only: "random" = one outfit and one pair of shoes drawn per sample, "none" (or [])
+        # = no clothes, or a list of item names (bodies/makehuman/clothes/NAME) worn by every MakeHuman sample
+        "clothes": "random",
+        "unclothed_p": 0.1,           # clothes = "random": probability that a sample wears none
     },
     "lights": {
         "count": [1, 3],
@@ -193,6 +197,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
         raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
     _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
+    _check_clothes(b, path)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
     for key in ("power_w", "distance_m", "colour_temperature_k", "ambient"):
@@ -200,6 +205,28 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
     return cfg
+
+
+def _check_clothes(b: dict[str, Any], path: str) -> None:
+    """``body.clothes``: "random", "none" or a list of known, distinct item names; ``body.unclothed_p`` in [0, 1]."""
+    clothes = b["clothes"]
+    p = b["unclothed_p"]
+    if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+        raise ConfigError(f"{path}: body.unclothed_p must be a probability in [0, 1], got {p!r}")
+    if clothes in ("random", "none"):
+        return
+    if not isinstance(clothes, list) or not all(isinstance(c, str) for c in clothes):
+        raise ConfigError(f"{path}: body.clothes must be 'random', 'none' or a list of item names, got {clothes!r}")
+    if len(set(clothes)) != len(clothes):
+        raise ConfigError(f"{path}: body.clothes lists an item twice: {clothes!r}")
+    if clothes:
+        from datagen.bodies.clothes import list_clothes
+
+        known = [c.name for c in list_clothes()]
+        unknown = [c for c in clothes if c not in known]
+        if unknown:
+            raise ConfigError(f"{path}: body.clothes names unknown items {unknown}; known: "
+                              f"{', '.join(known) or 'none (no bodies/makehuman/clothes in the data directory)'}")
 
 
 #: Keys that say where a dataset is rendered, not what it holds: a resume may change them.

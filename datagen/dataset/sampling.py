@@ -2,7 +2,8 @@
 
 Every random choice of a sample (clip, frame, body, camera intrinsics and pose, lights,
 background) is drawn here from the sample's own seed, ``sample_seed(global_seed, index)``,
-before anything touches Blender. A sample is therefore the same however the work was
+before anything touches Blender. The clothes come from a second stream of the same seed
+(``default_rng([seed, 2])``), so adding them changed no other draw. A sample is therefore the same however the work was
 sharded, resumed or spread over machines.
 """
 
@@ -189,6 +190,32 @@ def sample_clip(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
     return _draw_clip(np.random.default_rng(sample_seed(global_seed, index)), clips, cfg["motion"]["balance"])
 
 
+@lru_cache(maxsize=1)
+def _clothes_items() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(outfits, shoes): the clothing items of the data directory by name (listed once per process)."""
+    from datagen.bodies.clothes import list_clothes
+
+    items = list_clothes()
+    return tuple(c.name for c in items if not c.is_shoes), tuple(c.name for c in items if c.is_shoes)
+
+
+def draw_clothes(body_cfg: dict[str, Any], kind: str, rng: np.random.Generator) -> list[str]:
+    """The clothing items a sample's body wears (``body.clothes``; only MakeHuman bodies wear any).
+
+    ``"random"``: nothing with probability ``body.unclothed_p``, else one outfit and one pair of shoes,
+    each uniform over the items of the data directory (none there: nothing). ``rng`` is the
+    sample's own clothes stream, so that the other draws of a plan do not depend on it."""
+    clothes = body_cfg["clothes"]
+    if kind != "makehuman" or clothes == "none":
+        return []
+    if clothes != "random":
+        return list(clothes)
+    outfits, shoes = _clothes_items()
+    if rng.uniform() < float(body_cfg["unclothed_p"]):
+        return []
+    return [group[int(rng.integers(len(group)))] for group in (outfits, shoes) if group]
+
+
 def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index: int) -> dict[str, Any]:
     """Every random choice of sample ``index`` as a JSON-able dict (see the module docstring)."""
     seed = sample_seed(global_seed, index)
@@ -228,6 +255,7 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
         if not images:
             raise PlanError(f"background.images_dir {bg['images_dir']!r} holds no .jpg/.png/.exr/.hdr images")
         background["image"] = str(images[int(rng.integers(len(images)))])
+    body["clothes"] = draw_clothes(b, body["kind"], np.random.default_rng([seed, 2]))
     return {"index": index, "id": sample_id(index), "seed": seed, "clip": str(clip), "frame": frame,
             "body": body, "camera": camera, "rig": c["rig"], "pose": pose, "lights": lights,
             "background": background, "appearance_seed": int(rng.integers(1 << 31))}

@@ -360,3 +360,74 @@ def test_config_and_plans_draw_clothes_for_makehuman_only(tmp_path: Path) -> Non
     path.write_text("[body]\nunclothed_p = 1.5\n")
     with pytest.raises(ConfigError, match=r"c\.toml: body\.unclothed_p must be a probability"):
         load_config(path)
+
+
+# =========================================================================== dataset samples (bpy)
+
+
+def _clothed_config(tmp_path: Path) -> Path:
+    """The small external_pinhole config with MakeHuman bodies that always wear an outfit and shoes."""
+    from tests.generate_checks import small_config
+
+    path = small_config(tmp_path, "external_pinhole")
+    path.write_text(path.read_text() + '\n[body]\nkinds = ["makehuman"]\nunclothed_p = 0.0\n')
+    return path
+
+
+@pytest.mark.bpy
+def test_a_stage_dresses_samples_and_the_mask_and_parts_cover_the_clothes(tmp_path: Path) -> None:
+    bpy = pytest.importorskip("bpy")
+    from datagen.blender.clothes import CLOTHES_PROP, MASK_MODIFIER
+    from datagen.blender.render import render_camera
+    from datagen.blender.render_setup import setup_cycles
+    from datagen.blender.scene import PERSON_PASS_INDEX, SampleStage, camera_pose
+    from datagen.core import cameras
+    from datagen.dataset.config import load_config
+    from datagen.dataset.sampling import plan_sample, resolve_clips
+
+    cfg = load_config(_clothed_config(tmp_path))
+    clips = resolve_clips(cfg)
+    plans = [plan_sample(cfg, clips, 3, i) for i in range(4)]
+    assert len({tuple(p["body"]["clothes"]) for p in plans}) >= 3
+    stage = SampleStage()
+    counts = []
+    for plan in plans * 3:
+        sample = stage.build(plan)
+        worn = sorted(m[CLOTHES_PROP] for m in sample.meshes if CLOTHES_PROP in m)
+        assert worn == sorted(plan["body"]["clothes"])
+        skin = [m for m in sample.meshes if CLOTHES_PROP not in m]
+        assert len(skin) == 1 and MASK_MODIFIER in skin[0].modifiers
+        assert all(m.pass_index == PERSON_PASS_INDEX and "part_id" in m.data.attributes for m in sample.meshes)
+        counts.append({name: len(getattr(bpy.data, name)) for name in
+                       ("objects", "meshes", "materials", "images", "node_groups")})
+    assert counts[4:8] == counts[8:], counts  # nothing piles up once every item's template exists
+
+    plan = plans[0]
+    sample = stage.build(plan)
+    setup_cycles(sample.scene, samples=4, denoise=False, seed=1)
+    model = cameras.from_dict(dict(plan["camera"], width=96, height=96, fx=plan["camera"]["fx"] * 1.5,
+                                   fy=plan["camera"]["fy"] * 1.5, cx=47.5, cy=47.5))
+    out = render_camera(sample.scene, camera_pose(plan, sample), model, camera=stage.camera("pinhole"),
+                        persons=sample.meshes, passes=("rgb", "mask", "parts"))
+    garment_ids = [k + 1 for k, m in enumerate(sample.meshes) if CLOTHES_PROP in m]  # persons get 1, 2, ...
+    on_clothes = np.isin(out["object_index"], garment_ids)
+    assert on_clothes.sum() > 0.3 * out["mask"].sum() > 100  # the outfit covers much of the person
+    assert out["mask"][on_clothes].all() and (out["part_index"][on_clothes] > 0).all()
+    assert len(np.unique(out["part_index"][on_clothes])) >= 5  # sleeves, legs, torso ... keep their parts
+
+
+@pytest.mark.bpy
+def test_a_tiny_clothed_dataset_passes_the_checker(tmp_path: Path) -> None:
+    pytest.importorskip("bpy")
+    import json
+
+    from datagen.cli.generate import main
+    from tests.generate_checks import run_checker
+
+    out = tmp_path / "out"
+    assert main(["--config", str(_clothed_config(tmp_path)), "--out", str(out), "--num", "2", "--seed", "3"]) == 0
+    proc = run_checker(out)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for path in sorted((out / "labels").glob("*.json")):
+        body = json.loads(path.read_text())["body"]
+        assert body["kind"] == "makehuman" and len(body["clothes"]) == 2 and body["skin"]

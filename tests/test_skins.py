@@ -55,7 +55,8 @@ def test_a_makehuman_sample_wears_a_shared_skin(tmp_path: Path) -> None:
         sample = stage.build(plan)
         seen.setdefault(plan["body"]["kind"], []).append(sample.appearance["skin"])
         if plan["body"]["kind"] == "makehuman":
-            images = {n.image.filepath for m in sample.meshes for s in m.material_slots if s.material
+            images = {n.image.filepath for m in sample.meshes if "posesynth_clothes" not in m  # the skin, not clothes
+                      for s in m.material_slots if s.material
                       for n in s.material.node_tree.nodes if n.type == "TEX_IMAGE" and n.image}
             skin = next(s for s in list_skins() if s.name == sample.appearance["skin"])
             assert images == {str(skin.diffuse_texture)}

@@ -192,12 +192,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         raise ConfigError(f"{path}: motion.split must be 'all', 'train' or 'test', got {m['split']!r}")
     if not isinstance(m["frame_step"], int) or m["frame_step"] < 1:
         raise ConfigError(f"{path}: motion.frame_step must be a positive integer, got {m['frame_step']!r}")
-    kinds = ("mannequin", "makehuman", "quaternius")
-    b = cfg["body"]
-    if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
-        raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
-    _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
-    _check_clothes(b, path)
+    _check_body(cfg, path)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
     for key in ("power_w", "distance_m", "colour_temperature_k", "ambient"):
@@ -207,8 +202,14 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     return cfg
 
 
-def _check_clothes(b: dict[str, Any], path: str) -> None:
-    """``body.clothes``: "random", "none" or a list of known, distinct item names; ``body.unclothed_p`` in [0, 1]."""
+def _check_body(cfg: dict[str, Any], path: str) -> None:
+    """[body]: kinds, height range; ``body.clothes``: "random", "none" or a list of known, distinct item names;
+    ``body.unclothed_p`` in [0, 1]."""
+    kinds = ("mannequin", "makehuman", "quaternius")
+    b = cfg["body"]
+    if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
+        raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
+    _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
     clothes = b["clothes"]
     p = b["unclothed_p"]
     if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:

@@ -86,6 +86,7 @@ def test_list_and_read_the_shared_clothes() -> None:
     infos = {c.name: c for c in list_clothes()}
     assert set(ITEMS) <= set(infos) and list(infos) == sorted(infos)
     assert {n for n in ITEMS if infos[n].is_shoes} == {"shoes01", "shoes02"}
+    assert infos["male_worksuit01"].kind == "outfit" and infos["shoes02"].kind == "shoes"
     suit = read_mhclo(infos["male_casualsuit04"].path)
     assert suit.tags == ("male", "casual") and suit.z_depth == 50 and not suit.is_shoes
     assert suit.obj_file.name == "male_casualsuit04.obj" and suit.material_file.name == "male_casualsuit04.mhmat"

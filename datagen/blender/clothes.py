@@ -23,7 +23,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
 
 import bpy
 import numpy as np
@@ -193,7 +192,7 @@ def items(names: Sequence[str], data_dir: str | Path | None = None) -> list[Clot
     return [load_clothes(n, str(data_dir) if data_dir is not None else None) for n in names]
 
 
-__all__: list[Any] = [
+__all__ = [
     "CLOTHES_PROP",
     "HIDDEN_GROUP",
     "MASK_MODIFIER",

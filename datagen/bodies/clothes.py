@@ -129,6 +129,11 @@ class ClothesInfo:
         """Whether the item is a pair of shoes (tag ``shoes`` or a folder name starting with ``shoes``)."""
         return SHOES_TAG in self.tags or self.name.lower().startswith(SHOES_TAG)
 
+    @property
+    def kind(self) -> str:
+        """``"shoes"`` or ``"outfit"`` (every other item: the shipped ones are full suits)."""
+        return "shoes" if self.is_shoes else "outfit"
+
 
 def _int(path: Path, lineno: int, word: str, what: str) -> int:
     try:

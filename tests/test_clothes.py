@@ -317,6 +317,11 @@ def test_clothes_in_blender_follow_every_pose() -> None:
         q = np.percentile(change, [99, 100])
         assert q[0] < 0.01 and (change > 0.02).mean() < 0.01 and q[1] < 0.08, (g.name, q)
     mask.show_viewport = True
+    bodies.clear_pose(arm)  # a shape moves the garment with the base mesh (here: 1 dm forward = -0.1 m in y)
+    before = np.array([v.co[:] for v in garments[0].data.vertices])
+    bc.refit(garments[0], base() + np.array([0.0, 0.0, 1.0]), ba.load_makehuman().translation)
+    after = np.array([v.co[:] for v in garments[0].data.vertices])
+    np.testing.assert_allclose(after - before, np.tile([0.0, -0.1, 0.0], (len(after), 1)), atol=1e-5)
     bc.hide_covered_skin(body, [], bc.source_index())
     assert bc.MASK_MODIFIER not in body.modifiers and bc.HIDDEN_GROUP not in body.vertex_groups
 

@@ -182,6 +182,17 @@ def attach_copy(template: bpy.types.Object, arm_obj: bpy.types.Object,
     return obj
 
 
+def refit(garment: bpy.types.Object, base_vertices: np.ndarray, translation: np.ndarray,
+          data_dir: str | Path | None = None) -> None:
+    """Move a garment's (rest) vertices onto another body shape: ``base_vertices`` is that body's (19158, 3)
+    base mesh (``base.obj``'s frame, decimetres) and ``translation`` its ``MakeHumanBody.translation``
+    (metres); a per-sample shape refits the copy of a template this way (weights and UVs stay)."""
+    item = load_clothes(str(garment[CLOTHES_PROP]), str(data_dir) if data_dir is not None else None)
+    world = fit_clothes(item, base_vertices) @ ba.OBJ_TO_BLENDER.T + np.asarray(translation, dtype=np.float64)
+    garment.data.vertices.foreach_set("co", world.astype(np.float32).ravel())
+    garment.data.update()
+
+
 def source_index(data_dir: str | Path | None = None) -> np.ndarray:
     """``MakeHumanBody.source_index`` of the raw MakeHuman body (cached with the body)."""
     return _makehuman(str(data_dir) if data_dir is not None else None)[0].source_index
@@ -202,6 +213,7 @@ __all__ = [
     "detach",
     "hide_covered_skin",
     "items",
+    "refit",
     "source_index",
     "texture_material",
 ]

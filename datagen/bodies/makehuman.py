@@ -50,12 +50,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from datagen.bodies.assets import BodyAssetError, asset_path
+from datagen.bodies.mh_shape import MacroShape, shaped_vertices
+from datagen.bodies.obj import ObjMesh as ObjMesh  # re-exported: makehuman.ObjMesh / read_obj stay valid
+from datagen.bodies.obj import read_obj
 from datagen.core.files import read_json
 
 # --------------------------------------------------------------------------- constants
@@ -76,88 +80,7 @@ MAKEHUMAN_FILES: dict[str, str] = {
 BODY_GROUP = "body"
 
 
-# --------------------------------------------------------------------------- OBJ
-
-
-@dataclass(frozen=True)
-class ObjMesh:
-    """A Wavefront OBJ mesh as stored (file units and axes).
-
-    Attributes:
-        vertices: (V, 3) positions, file units/axes.
-        uvs: (T, 2) texture coordinates.
-        face_sizes: (F,) corner count of each face.
-        face_vertices: (sum(face_sizes),) 0-based vertex index of every face corner, face after face.
-        face_uvs: same length, 0-based uv index of every corner (-1 where the corner has none).
-        face_groups: (F,) index into ``groups`` of the ``g`` group each face belongs to.
-        groups: group names in order of first appearance.
-    """
-
-    vertices: np.ndarray
-    uvs: np.ndarray
-    face_sizes: np.ndarray
-    face_vertices: np.ndarray
-    face_uvs: np.ndarray
-    face_groups: np.ndarray
-    groups: list[str]
-
-    @property
-    def face_starts(self) -> np.ndarray:
-        """(F,) offset of each face's first corner in ``face_vertices``."""
-        return np.concatenate([[0], np.cumsum(self.face_sizes)[:-1]]).astype(np.int64)
-
-
-def read_obj(path: str | Path) -> ObjMesh:
-    """Read the vertices, uvs, faces and face groups of an OBJ file (normals and materials ignored)."""
-    path = Path(path)
-    verts: list[str] = []
-    uvs: list[str] = []
-    sizes: list[int] = []
-    fv: list[int] = []
-    fuv: list[int] = []
-    fgroups: list[int] = []
-    groups: list[str] = []
-    group_index: dict[str, int] = {}
-    current = -1
-    with open(path, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, 1):
-            if line.startswith("v "):
-                verts.append(line[2:])
-            elif line.startswith("vt "):
-                uvs.append(line[3:])
-            elif line.startswith("f "):
-                corners = line.split()[1:]
-                if len(corners) < 3:
-                    raise BodyAssetError(f"{path}, line {lineno}: face with {len(corners)} corners")
-                for c in corners:
-                    parts = c.split("/")
-                    fv.append(int(parts[0]))
-                    fuv.append(int(parts[1]) if len(parts) > 1 and parts[1] else 0)
-                sizes.append(len(corners))
-                if current < 0:
-                    current = group_index.setdefault("default", len(groups))
-                    if current == len(groups):
-                        groups.append("default")
-                fgroups.append(current)
-            elif line.startswith("g "):
-                name = line[2:].strip() or "default"
-                if name not in group_index:
-                    group_index[name] = len(groups)
-                    groups.append(name)
-                current = group_index[name]
-    V = np.array([s.split()[:3] for s in verts], dtype=np.float64).reshape(-1, 3)
-    T = np.array([s.split()[:2] for s in uvs], dtype=np.float64).reshape(-1, 2)
-    face_vertices = np.asarray(fv, dtype=np.int64)
-    face_uvs = np.asarray(fuv, dtype=np.int64)
-    # OBJ indices are 1-based; negative ones count from the end (relative indices).
-    face_vertices = np.where(face_vertices > 0, face_vertices - 1, len(V) + face_vertices)
-    face_uvs = np.where(face_uvs > 0, face_uvs - 1, np.where(face_uvs < 0, len(T) + face_uvs, -1))
-    if len(face_vertices) and (face_vertices.min() < 0 or face_vertices.max() >= len(V)):
-        raise BodyAssetError(f"{path}: a face refers to a vertex outside 1..{len(V)}")
-    if len(face_uvs) and face_uvs.max() >= len(T):
-        raise BodyAssetError(f"{path}: a face refers to a texture coordinate outside 1..{len(T)}")
-    return ObjMesh(V, T, np.asarray(sizes, dtype=np.int64), face_vertices, face_uvs,
-                   np.asarray(fgroups, dtype=np.int64), groups)
+# --------------------------------------------------------------------------- OBJ (datagen.bodies.obj)
 
 
 def read_vertex_groups(path: str | Path) -> dict[str, np.ndarray]:
@@ -387,6 +310,7 @@ class MakeHumanBody:
         source_index: (V,) index of each vertex in ``base.obj``.
         translation: (3,) metres added after :data:`OBJ_TO_BLENDER` (floor and centring).
         files: the asset files read (relative to the data directory).
+        shape: the macro values applied (:meth:`MacroShape.to_dict`), ``None`` for the raw base mesh.
     """
 
     vertices: np.ndarray
@@ -398,6 +322,7 @@ class MakeHumanBody:
     source_index: np.ndarray
     translation: np.ndarray
     files: list[str] = field(default_factory=list)
+    shape: dict[str, float] | None = None
 
     @property
     def height(self) -> float:
@@ -412,20 +337,26 @@ class MakeHumanBody:
         raise KeyError(name)
 
 
-def load_makehuman(data_dir: str | Path | None = None) -> MakeHumanBody:
+@lru_cache(maxsize=4)
+def _read_assets(mesh: str, vertex_groups: str, rig: str, weights: str) -> tuple[Any, ...]:
+    """The MakeHuman asset files, parsed once per process (shaped bodies are assembled per sample)."""
+    return read_obj(mesh), read_vertex_groups(vertex_groups), read_rig(rig), read_weights(weights)
+
+
+def load_makehuman(data_dir: str | Path | None = None, shape: MacroShape | None = None) -> MakeHumanBody:
     """Read and assemble the MakeHuman body from the asset files (see :class:`MakeHumanBody` for the frame).
 
     Helper geometry and joint cubes are dropped (faces that use them too),
-    vertices and weights renumbered, weights normalised per vertex. Raises
-    :class:`MissingAssetError` for a missing file and :class:`BodyAssetError`
-    when the rig and the weights disagree (listing the bones) or a body vertex
-    has no weight.
+    vertices and weights renumbered, weights normalised per vertex. ``shape``
+    (:class:`datagen.bodies.mh_shape.MacroShape`) applies the macro targets to the
+    whole base mesh first, so the bones, placed at the joint cubes as for the base
+    mesh, are re-fitted to the shaped body; ``None`` is the raw base mesh. The files
+    are parsed once per process. Raises :class:`MissingAssetError` for a missing
+    file and :class:`BodyAssetError` when the rig and the weights disagree
+    (listing the bones) or a body vertex has no weight.
     """
     paths = {k: asset_path(v, data_dir) for k, v in MAKEHUMAN_FILES.items() if k != "tpose"}
-    obj = read_obj(paths["mesh"])
-    groups = read_vertex_groups(paths["vertex_groups"])
-    rig = read_rig(paths["rig"])
-    weights = read_weights(paths["weights"])
+    obj, groups, rig, weights = _read_assets(*(str(paths[k]) for k in ("mesh", "vertex_groups", "rig", "weights")))
     check_rig_weights([b.name for b in rig], weights, where=f"{paths['rig'].name} vs {paths['weights'].name}: ")
     if BODY_GROUP not in groups:
         raise BodyAssetError(f"{paths['vertex_groups']}: no {BODY_GROUP!r} group")
@@ -437,7 +368,8 @@ def load_makehuman(data_dir: str | Path | None = None) -> MakeHumanBody:
     remap = np.full(n_src, -1, dtype=np.int64)
     remap[body] = np.arange(len(body))
 
-    world = obj.vertices @ OBJ_TO_BLENDER.T  # metres, Z up, front -Y (not yet floored/centred)
+    source = obj.vertices if shape is None else shaped_vertices(shape, data_dir)
+    world = source @ OBJ_TO_BLENDER.T  # metres, Z up, front -Y (not yet floored/centred)
     heads = {b.name: placement_position(b.head, world, groups) for b in rig}
     tails = {b.name: placement_position(b.tail, world, groups) for b in rig}
     root = rig[0].name
@@ -477,20 +409,24 @@ def load_makehuman(data_dir: str | Path | None = None) -> MakeHumanBody:
         vertices=world[body] + translation, face_sizes=obj.face_sizes[face_ok], face_vertices=face_vertices,
         corner_uvs=corner_uvs, bones=bones, weights=kept, source_index=body, translation=translation,
         files=[MAKEHUMAN_FILES[k] for k in ("mesh", "vertex_groups", "rig", "weights")],
+        shape=None if shape is None else shape.to_dict(),
     )
 
 
 def cube_centroids_vs_default_positions(data_dir: str | Path | None = None,
-                                        transform: np.ndarray = OBJ_TO_BLENDER) -> dict[str, np.ndarray]:
-    """Each rig bone end placed from ``base.obj`` through ``transform`` vs its ``default_position`` (metres).
+                                        transform: np.ndarray = OBJ_TO_BLENDER,
+                                        shape: MacroShape | None = None) -> dict[str, np.ndarray]:
+    """Each rig bone end placed from ``base.obj`` (shaped by ``shape``, if given) through ``transform``
+    vs its ``default_position`` (metres).
 
     Returns ``{"names": [...], "computed": (N, 3), "default": (N, 3)}`` with names ``"Bone.head"``/``"Bone.tail"``.
-    Used to establish (and test) the OBJ axis/unit convention.
+    Used to establish (and test) the OBJ axis/unit convention and the macro shape (MPFB's default human).
     """
-    obj = read_obj(asset_path(MAKEHUMAN_FILES["mesh"], data_dir))
     groups = read_vertex_groups(asset_path(MAKEHUMAN_FILES["vertex_groups"], data_dir))
     rig = read_rig(asset_path(MAKEHUMAN_FILES["rig"], data_dir))
-    world = obj.vertices @ np.asarray(transform).T
+    source = (read_obj(asset_path(MAKEHUMAN_FILES["mesh"], data_dir)).vertices if shape is None
+              else shaped_vertices(shape, data_dir))
+    world = source @ np.asarray(transform).T
     names, computed, default = [], [], []
     for b in rig:
         for end, spec in (("head", b.head), ("tail", b.tail)):

@@ -50,6 +50,7 @@ from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import BodyAssetError, asset_path
 from datagen.bodies.bone_map import BODY_PROP, BONE_MAP_DIR, BONE_MAP_PROP, BoneMap, load_bone_map
 from datagen.bodies.gltf import QUATERNIUS_FILE, GltfSkeleton, read_gltf_skeleton
+from datagen.bodies.mh_shape import MacroShape
 
 #: Bone maps of the asset bodies.
 MAKEHUMAN_BONE_MAP = "makehuman_cmu_mb"
@@ -257,7 +258,8 @@ def apply_tpose(arm_obj: bpy.types.Object, data_dir: str | Path | None = None) -
 
 
 def build_makehuman(data_dir: str | Path | None = None, name: str = "MakeHuman",
-                    collection: bpy.types.Collection | None = None) -> bpy.types.Object:
+                    collection: bpy.types.Collection | None = None,
+                    shape: MacroShape | None = None) -> bpy.types.Object:
     """Build the MakeHuman body (hm08 base mesh, MPFB cmu_mb rig and weights) in the current scene.
 
     Body vertices only (13380; helper geometry and joint cubes dropped), rest
@@ -266,9 +268,10 @@ def build_makehuman(data_dir: str | Path | None = None, name: str = "MakeHuman",
     docstring. Raises :class:`datagen.bodies.assets.MissingAssetError` naming a
     missing file and the data directory, and
     :class:`datagen.bodies.assets.BodyAssetError` when the rig and the weights
-    disagree (the bones are listed).
+    disagree (the bones are listed). ``shape`` (:class:`datagen.bodies.mh_shape.MacroShape`)
+    applies the macro targets, bones re-fitted (``posesynth_shape`` records it as JSON).
     """
-    body = ba.load_makehuman(data_dir)
+    body = ba.load_makehuman(data_dir, shape)
     bone_map = load_bone_map(MAKEHUMAN_BONE_MAP)
     bone_map.check_bones([b.name for b in body.bones], where="MakeHuman rig vs ")
     coll = _target_collection(collection)
@@ -309,6 +312,7 @@ def build_makehuman(data_dir: str | Path | None = None, name: str = "MakeHuman",
     _tag(arm_obj, [mesh_obj], body.files)
     arm_obj[BODY_PROP] = "makehuman"
     arm_obj[BONE_MAP_PROP] = MAKEHUMAN_BONE_MAP
+    arm_obj["posesynth_shape"] = json.dumps(body.shape)
     return arm_obj
 
 
@@ -559,8 +563,8 @@ def _set_bone_tails(arm_obj: bpy.types.Object, bone_map: BoneMap, ends: Mapping[
 
 
 def _build_makehuman_kind(data_dir: str | Path | None = None, name: str = "MakeHuman",
-                          collection: bpy.types.Collection | None = None) -> bpy.types.Object:
-    return build_makehuman(data_dir=data_dir, name=name, collection=collection)
+                          collection: bpy.types.Collection | None = None, **kwargs: Any) -> bpy.types.Object:
+    return build_makehuman(data_dir=data_dir, name=name, collection=collection, **kwargs)
 
 
 def _build_quaternius_kind(data_dir: str | Path | None = None, name: str = "Quaternius",

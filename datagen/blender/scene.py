@@ -235,7 +235,9 @@ class SampleStage:
     The world, the floor, the lights and the cameras are built once and only have their
     values changed; the body of the previous sample is removed and the next one made:
     the mannequin from its seed (its geometry depends on it), an asset body as a copy of
-    a template built once per kind (a file import costs seconds), scaled in its data.
+    a template built once per kind (a file import costs seconds), a MakeHuman copy given
+    the planned macro shape (vertex coordinates and bones, :mod:`datagen.blender.shapes`),
+    scaled in its data.
     Every data block a sample created is removed before the next one (memory stays flat).
     The labels are those of a scene built from nothing for the same plan.
     """
@@ -397,6 +399,11 @@ class SampleStage:
         if body["kind"] == "mannequin":
             return build_body("mannequin", height=float(body["height_m"]), rng=int(body["seed"]))
         arm = self._copy_template(body["kind"])
+        if body["kind"] == "makehuman" and body.get("shape") is not None:
+            from datagen.blender.shapes import reshape_makehuman
+            from datagen.bodies.mh_shape import MacroShape
+
+            reshape_makehuman(arm, MacroShape.from_dict(body["shape"]))  # at the template's size, then scaled
         _scale_body(arm, float(body["height_m"]))
         return arm
 

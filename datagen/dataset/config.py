@@ -77,6 +77,17 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "body": {
         "kinds": ["mannequin", "makehuman"],  # mannequin | makehuman | quaternius (no neck or toe joints)
         "height_m": [1.55, 1.95],     # standing height range (every body is scaled to it)
+        # MakeHuman macro shape per sample (other bodies ignore it), ranges drawn uniformly (docs/bodies.md, "Shapes")
+        "shape": {
+            "enabled": True,              # false: the raw base mesh (label body.shape = null)
+            "gender": [0.0, 1.0],         # 0 female .. 1 male
+            "age_years": [18.0, 70.0],    # years on MakeHuman's age scale (1 .. 90)
+            "muscle": [0.0, 1.0],         # 0 least .. 0.5 average .. 1 most
+            "weight": [0.0, 1.0],         # 0 thinnest .. 0.5 average .. 1 heaviest
+            "height": [0.0, 1.0],         # the body is then scaled to height_m: changes proportions, not stature
+            "proportions": [0.0, 1.0],    # 0 uncommon .. 0.5 regular .. 1 ideal
+            "ethnic": [1.0, 1.0, 1.0],    # Dirichlet concentrations of the african, asian, caucasian shares
+        },
     },
     "lights": {
         "count": [1, 3],
@@ -118,6 +129,34 @@ def _check_range(cfg: dict[str, Any], section: str, key: str, path: str, low: fl
         raise ConfigError(f"{path}: {section}.{key} = {value!r} has low > high")
     if (low is not None and lo < low) or (high is not None and hi > high):
         raise ConfigError(f"{path}: {section}.{key} = {value!r} must lie within [{low}, {high}]")
+
+
+#: Bounds of the ``body.shape`` ranges (MakeHuman macro values are 0..1; ages in years).
+SHAPE_BOUNDS: dict[str, tuple[float, float]] = {"gender": (0.0, 1.0), "age_years": (1.0, 90.0),
+                                                "muscle": (0.0, 1.0), "weight": (0.0, 1.0),
+                                                "height": (0.0, 1.0), "proportions": (0.0, 1.0)}
+
+
+def _check_shape(cfg: dict[str, Any], path: str) -> None:
+    """``body.shape``: a table of some of the keys of DEFAULTS (the others default), each range within
+    :data:`SHAPE_BOUNDS`, ``enabled`` a boolean, ``ethnic`` three positive numbers."""
+    spec, defaults = cfg["body"]["shape"], DEFAULTS["body"]["shape"]
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{path}: body.shape must be a table (keys {', '.join(defaults)}), got {spec!r}")
+    unknown = sorted(set(spec) - set(defaults))
+    if unknown:
+        raise ConfigError(f"{path}: unknown key body.shape.{unknown[0]}; valid keys in body.shape: "
+                          f"{', '.join(defaults)}")
+    cfg["body"]["shape"] = spec = {**copy.deepcopy(defaults), **spec}
+    if not isinstance(spec["enabled"], bool):
+        raise ConfigError(f"{path}: body.shape.enabled must be true or false, got {spec['enabled']!r}")
+    for key, (low, high) in SHAPE_BOUNDS.items():
+        _check_range({"body.shape": spec}, "body.shape", key, path, low, high)
+    eth = spec["ethnic"]
+    if (not isinstance(eth, list) or len(eth) != 3 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in eth)):
+        raise ConfigError(f"{path}: body.shape.ethnic must be 3 positive numbers (Dirichlet concentrations of "
+                          f"the african, asian, caucasian shares), got {eth!r}")
 
 
 def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
@@ -193,6 +232,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
         raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
     _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
+    _check_shape(cfg, path)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
     for key in ("power_w", "distance_m", "colour_temperature_k", "ambient"):

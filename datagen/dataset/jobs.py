@@ -26,11 +26,13 @@ def _toml_value(value: Any) -> str:
         return json.dumps(value)  # a JSON string is a valid TOML basic string
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):  # an inline table (e.g. body.shape); keys are bare identifiers
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"config value {value!r} cannot be written as TOML")
 
 
 def config_toml(cfg: Mapping[str, Mapping[str, Any]]) -> str:
-    """A resolved dataset config (sections of scalars and lists) as TOML text."""
+    """A resolved dataset config (sections of scalars, lists and inline tables) as TOML text."""
     lines = []
     for section, values in cfg.items():
         lines.append(f"[{section}]")

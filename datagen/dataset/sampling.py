@@ -1,7 +1,7 @@
 """Per-sample randomisation (bpy-free): seeds and sample plans.
 
-Every random choice of a sample (clip, frame, body, camera intrinsics and pose, lights,
-background) is drawn here from the sample's own seed, ``sample_seed(global_seed, index)``,
+Every random choice of a sample (clip, frame, body and its MakeHuman shape, camera intrinsics
+and pose, lights, background) is drawn here from the sample's own seed, ``sample_seed(global_seed, index)``,
 before anything touches Blender. A sample is therefore the same however the work was
 sharded, resumed or spread over machines.
 """
@@ -189,6 +189,23 @@ def sample_clip(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
     return _draw_clip(np.random.default_rng(sample_seed(global_seed, index)), clips, cfg["motion"]["balance"])
 
 
+def sample_shape(spec: dict[str, Any], seed: int) -> dict[str, float] | None:
+    """The MakeHuman macro shape of the sample of seed ``seed`` (``body.shape`` ranges, uniform; ethnic shares
+    from a Dirichlet), as :meth:`datagen.bodies.mh_shape.MacroShape.to_dict`; ``None`` when disabled.
+
+    Drawn from its own generator, ``default_rng([seed, 1])``, so every other draw of the plan is the
+    same with or without shapes."""
+    from datagen.bodies.mh_shape import MacroShape
+
+    if not spec["enabled"]:
+        return None
+    rng = np.random.default_rng([int(seed), 1])
+    values = {k: _uniform(rng, spec[k]) for k in ("gender", "age_years", "muscle", "weight", "height", "proportions")}
+    age = MacroShape.age_value(values.pop("age_years"))
+    african, asian, caucasian = (float(x) for x in rng.dirichlet(spec["ethnic"]))
+    return MacroShape(age=age, african=african, asian=asian, caucasian=caucasian, **values).to_dict()
+
+
 def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index: int) -> dict[str, Any]:
     """Every random choice of sample ``index`` as a JSON-able dict (see the module docstring)."""
     seed = sample_seed(global_seed, index)
@@ -201,6 +218,7 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
     body = {"kind": b["kinds"][int(rng.integers(len(b["kinds"])))],
             "height_m": _uniform(rng, b["height_m"]),
             "seed": int(rng.integers(1 << 31))}
+    body["shape"] = sample_shape(b["shape"], seed) if body["kind"] == "makehuman" else None
     camera = sample_intrinsics(cfg, rng).to_dict()
     if c["rig"] == "external":
         az = (float(VIEWS16[rng.integers(16)]) if c["azimuth_deg"] == "views16"

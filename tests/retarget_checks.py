@@ -26,8 +26,9 @@ def short_motion(rel: str, start: int, count: int) -> mocap.Motion:
     return mocap.load(data_dir() / rel).slice(start, start + count)
 
 
-def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[str, Any]:
-    """Build ``body`` in an empty scene, retarget a clip piece, read Blender's pose back, measure."""
+def retarget_and_measure(body: str, rel: str, start: int, count: int, **build_kwargs: Any) -> dict[str, Any]:
+    """Build ``body`` in an empty scene (``build_kwargs`` go to ``build_body``, e.g. a MakeHuman
+    ``shape=``), retarget a clip piece, read Blender's pose back, measure."""
     import bpy
 
     from datagen.blender.bodies import build_body
@@ -35,7 +36,7 @@ def retarget_and_measure(body: str, rel: str, start: int, count: int) -> dict[st
     from datagen.retarget.quality import quality
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    arm = build_body(body)
+    arm = build_body(body, **build_kwargs)
     rest = read_rig(arm)
     result = retarget_onto(arm, short_motion(rel, start, count))
     frames = np.arange(1, result.num_frames + 1)

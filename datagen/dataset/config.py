@@ -137,6 +137,16 @@ SHAPE_BOUNDS: dict[str, tuple[float, float]] = {"gender": (0.0, 1.0), "age_years
                                                 "height": (0.0, 1.0), "proportions": (0.0, 1.0)}
 
 
+def _check_body(cfg: dict[str, Any], path: str) -> None:
+    """The ``[body]`` section: kinds, the height range, the MakeHuman shape ranges."""
+    kinds = ("mannequin", "makehuman", "quaternius")
+    b = cfg["body"]
+    if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
+        raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
+    _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
+    _check_shape(cfg, path)
+
+
 def _check_shape(cfg: dict[str, Any], path: str) -> None:
     """``body.shape``: a table of some of the keys of DEFAULTS (the others default), each range within
     :data:`SHAPE_BOUNDS`, ``enabled`` a boolean, ``ethnic`` three positive numbers."""
@@ -227,12 +237,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         raise ConfigError(f"{path}: motion.split must be 'all', 'train' or 'test', got {m['split']!r}")
     if not isinstance(m["frame_step"], int) or m["frame_step"] < 1:
         raise ConfigError(f"{path}: motion.frame_step must be a positive integer, got {m['frame_step']!r}")
-    kinds = ("mannequin", "makehuman", "quaternius")
-    b = cfg["body"]
-    if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
-        raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
-    _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
-    _check_shape(cfg, path)
+    _check_body(cfg, path)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
     for key in ("power_w", "distance_m", "colour_temperature_k", "ambient"):

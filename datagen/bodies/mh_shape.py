@@ -34,7 +34,8 @@ Target families (file names relative to the macrodetails folder) and their weigh
 * ``proportions/{gender}-{age}-{muscle}-{weight}-{uncommon|ideal}proportions.target.gz``: the same times
   the proportions pole (MakeHuman has no baby proportions targets: their weight is dropped).
 
-Only targets with a non-zero weight are read (each file once per process, :func:`read_target`).
+Only targets with a non-zero weight are read, each file once per process (an LRU cache on the
+path; :func:`read_target` returns a file's sparse indices and offsets).
 A target file is gzip text, lines ``vertex_index dx dy dz`` in ``base.obj``'s frame (decimetres,
 Y up, front +Z); lines starting with ``#`` are comments.
 
@@ -232,14 +233,7 @@ def _bad_line(path: Path, lines: list[str]) -> str:
     return f"{path}: malformed"
 
 
-@lru_cache(maxsize=512)  # the whole family is 348 files, about 80 MB
-def read_target(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """A ``.target`` / ``.target.gz`` file: (vertex indices (N,) int32, offsets (N, 3) float32, decimetres,
-    ``base.obj`` frame), read once per process (read-only arrays).
-
-    Raises :class:`BodyAssetError` naming the file and the line for a malformed line, a vertex index
-    outside the base mesh or given twice.
-    """
+def _parse_target(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     try:
         raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
@@ -271,6 +265,28 @@ def read_target(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return index, offsets
 
 
+@lru_cache(maxsize=512)
+def read_target(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """A ``.target`` / ``.target.gz`` file: (vertex indices (N,) int32, offsets (N, 3) float32, decimetres,
+    ``base.obj`` frame), read once per process (read-only arrays).
+
+    Raises :class:`BodyAssetError` naming the file and the line for a malformed line, a vertex index
+    outside the base mesh or given twice.
+    """
+    return _parse_target(path)
+
+
+@lru_cache(maxsize=512)  # the whole family is 348 files: 80 MB (a target moves most vertices anyway)
+def _dense_offsets(path: str) -> np.ndarray:
+    """A target as (19158, 3) float32 offsets (zero where it moves nothing): weighted sums of dense
+    arrays cost far less than scattered adds."""
+    index, offsets = _parse_target(path)
+    dense = np.zeros((NUM_BASE_VERTICES, 3), dtype=np.float32)
+    dense[index] = offsets
+    dense.setflags(write=False)
+    return dense
+
+
 @lru_cache(maxsize=4)
 def _base_vertices(path: str) -> np.ndarray:
     v = read_obj(path).vertices
@@ -296,7 +312,10 @@ def shaped_vertices(shape: MacroShape | None = None, data_dir: str | Path | None
     out = np.array(base_vertices(data_dir), dtype=np.float64)
     if shape is None:
         return out
+    folder = asset_path(f"{MACRO_DIR}/macro.json", data_dir).parent
     for rel, w in sorted(macro_target_weights(shape).items()):
-        index, offsets = read_target(asset_path(f"{MACRO_DIR}/{rel}", data_dir))
-        out[index] += w * offsets  # indices are unique within a target
+        path = folder / rel
+        if not path.is_file():
+            asset_path(f"{MACRO_DIR}/{rel}", data_dir)  # raises MissingAssetError naming it
+        out += w * _dense_offsets(str(path))
     return out

@@ -17,6 +17,7 @@ of precedence:
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 #: Repository root (the folder that holds ``datagen/``).
@@ -82,3 +83,27 @@ def input_file(path: str | Path) -> Path:
         return given
     in_data = data_dir() / given
     return in_data if in_data.exists() else given
+
+
+def search_path(dirs: str | Path | Sequence[str | Path] | None, env_var: str, builtin: Path) -> list[Path]:
+    """A data-file search path, first hit wins: ``dirs``, then the ``os.pathsep``-separated folders of the
+    environment variable ``env_var``, then ``builtin``; duplicates (same resolved folder) dropped.
+
+    Used by the skeleton mappings (``$POSESYNTH_SKELETON_DIR``) and the bone maps
+    (``$POSESYNTH_BONE_MAP_DIR``)."""
+    out: list[Path] = []
+    if dirs is not None:
+        if isinstance(dirs, (str, Path)):
+            dirs = [dirs]
+        out.extend(Path(d).expanduser() for d in dirs)
+    env = os.environ.get(env_var, "")
+    out.extend(Path(d).expanduser() for d in env.split(os.pathsep) if d.strip())
+    out.append(builtin)
+    seen: set[Path] = set()
+    uniq = []
+    for d in out:
+        r = d.resolve()
+        if r not in seen:
+            seen.add(r)
+            uniq.append(d)
+    return uniq

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from datagen.core.files import load_json
+from datagen.core.paths import search_path
 from datagen.mocap.errors import SkeletonError
 from datagen.mocap.motion import Motion
 from datagen.mocap.rotations import Y_UP_TO_Z_UP
@@ -60,22 +61,7 @@ class Term:
 
 def skeleton_dirs(dirs: DirsArg = None) -> list[Path]:
     """The mapping search path: ``dirs``, then ``$POSESYNTH_SKELETON_DIR``, then the built-in folder."""
-    out: list[Path] = []
-    if dirs is not None:
-        if isinstance(dirs, (str, Path)):
-            dirs = [dirs]
-        out.extend(Path(d).expanduser() for d in dirs)
-    env = os.environ.get(SKELETON_DIR_ENV, "")
-    out.extend(Path(d).expanduser() for d in env.split(os.pathsep) if d.strip())
-    out.append(BUILTIN_DIR)
-    seen: set[Path] = set()
-    uniq = []
-    for d in out:
-        r = d.resolve()
-        if r not in seen:
-            seen.add(r)
-            uniq.append(d)
-    return uniq
+    return search_path(dirs, SKELETON_DIR_ENV, BUILTIN_DIR)
 
 
 def _read_json(path: Path) -> dict[str, Any]:

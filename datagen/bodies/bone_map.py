@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -25,7 +27,9 @@ BONE_MAP_DIR = Path(__file__).resolve().parent / "bone_maps"
 #: Bone-map value of a bone that realises no canonical segment and keeps its rest pose relative to its parent.
 FOLLOW_PARENT = "follow_parent"
 
-_BONE_MAP_KEYS = {"kind", "name", "description", "body", "rig", "root", "rest_pose", "unrealised", "bones", "joints"}
+_BONE_MAP_KEYS = {"kind", "name", "description", "body", "rig", "root", "rest_pose", "unrealised", "bones", "joints",
+                  "detect"}
+_DETECT_KEYS = {"strip", "required"}
 
 
 class BoneMapError(ValueError):
@@ -60,6 +64,12 @@ class BoneMap:
         joints: explicit canonical joint positions on the rig (``"joints"`` in the file): joint -> terms
             (weights sum to 1); see :meth:`joint_terms` for the derived ones.
         body, rig, description: free-form metadata.
+        detect: ``None`` unless the file has a ``"detect"`` entry (then the map takes part in auto-detection
+            of user rigs, :func:`datagen.bodies.user_rigs.detect_bone_map`).
+        strip: regular expression removed (first match) from a rig's bone names before they are compared with
+            the map's (``"detect": {"strip": "^mixamorig[0-9]*[:_]"}``); ``None``: names compared as they are.
+        required: bones a rig must have for the map to fit (``"detect": {"required": [...]}``); default: every
+            bone that realises a segment, the root and the bones named in ``joints``.
     """
 
     name: str
@@ -72,6 +82,9 @@ class BoneMap:
     body: str | None = None
     rig: str | None = None
     description: str = ""
+    detect: bool = False
+    strip: str | None = None
+    required: tuple[str, ...] = ()
 
     @cached_property
     def mapped(self) -> dict[str, Segment]:
@@ -206,13 +219,36 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
                                   or ".." in Path(rest_pose).parts):
         errors.append(f"'rest_pose' must be null or a path relative to the data directory, got {rest_pose!r}")
     unrealised_raw = _parse_unrealised(data.get("unrealised", []), mapped, joints, errors)
+    detect, strip, required = _parse_detect(data.get("detect"), errors)
     if errors:
         raise BoneMapError(f"{path}: invalid bone map:\n  - " + "\n  - ".join(errors))
     return BoneMap(
         name=str(data.get("name") or path.stem), path=path, bones=bones, root=root, rest_pose=rest_pose,
         unrealised=tuple(unrealised_raw), joints=joints, body=data.get("body"), rig=data.get("rig"),
-        description=str(data.get("description", "")),
+        description=str(data.get("description", "")), detect=detect, strip=strip,
+        required=required or tuple(dict.fromkeys([root, *mapped, *(b for ts in joints.values() for _, _, b in ts)])),
     )
+
+
+def _parse_detect(raw: Any, errors: list[str]) -> tuple[bool, str | None, tuple[str, ...]]:
+    """The optional ``"detect"`` entry: (present, strip regex, required bones); problems go to ``errors``."""
+    if raw is None:
+        return False, None, ()
+    if not isinstance(raw, dict) or set(raw) - _DETECT_KEYS:
+        errors.append(f"'detect' must be an object with keys from {sorted(_DETECT_KEYS)}, got {raw!r}")
+        return False, None, ()
+    strip = raw.get("strip")
+    if strip is not None:
+        try:
+            re.compile(strip)
+        except (re.error, TypeError) as exc:
+            errors.append(f"'detect'.'strip' must be a regular expression, got {strip!r} ({exc})")
+            strip = None
+    required = raw.get("required", [])
+    if not isinstance(required, list) or not all(isinstance(b, str) for b in required):
+        errors.append(f"'detect'.'required' must be a list of bone names, got {required!r}")
+        required = []
+    return True, strip, tuple(required)
 
 
 def _bone_map_path(name_or_path: str | Path) -> Path:
@@ -364,3 +400,34 @@ def bone_map_name(obj: Any) -> Any:
     """The bone-map name of a body's armature object (anything with ``.get``): its
     :data:`BONE_MAP_PROP`, else its :data:`BODY_PROP` (a body kind names its bone map); None when neither."""
     return obj.get(BONE_MAP_PROP) or obj.get(BODY_PROP)
+
+
+#: Custom property (on a body's armature object): JSON ``{joint: [[weight, "head" | "tail", bone], ...]}`` of the
+#: canonical joints derived for the body (``datagen.bodies.derived_joints``), ``{}`` when none.
+DERIVED_PROP = "posesynth_derived_joints"
+
+
+def with_joints(bone_map: BoneMap, extra: Mapping[str, Sequence[Sequence[Any]]]) -> BoneMap:
+    """``bone_map`` with the canonical joints ``extra`` (joint -> weighted bone ends) added to its ``joints``
+    and taken off ``unrealised`` (how derived joints join a body's map)."""
+    if not extra:
+        return bone_map
+    joints = dict(bone_map.joints)
+    for joint, terms in extra.items():
+        joints[joint] = tuple((float(w), str(end), str(bone)) for w, end, bone in terms)
+    return replace(bone_map, joints=joints, unrealised=tuple(j for j in bone_map.unrealised if j not in extra))
+
+
+def body_bone_map(obj: Any) -> BoneMap:
+    """The bone map of a body's armature object (anything with ``.get``): the map named by
+    :data:`BONE_MAP_PROP` (a built-in name or a file path) with the joints of :data:`DERIVED_PROP` added."""
+    name = bone_map_name(obj)
+    if not name:
+        raise BoneMapError(f"{getattr(obj, 'name', obj)!r} has no {BONE_MAP_PROP!r} custom property")
+    return with_joints(load_bone_map(str(name)), json.loads(obj.get(DERIVED_PROP) or "{}"))
+
+
+def derived_joint_names(obj: Any) -> list[str]:
+    """Canonical order names of the joints derived for a body's armature object ([] when none)."""
+    derived = json.loads(obj.get(DERIVED_PROP) or "{}")
+    return [j for j in mocap.canonical_joints() if j in derived]

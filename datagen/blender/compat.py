@@ -238,3 +238,38 @@ def use_cycles_gpu(scene: bpy.types.Scene, backend: str) -> list[str]:
             names.append(dev.name)
     scene.cycles.device = "GPU"
     return names
+
+
+# --------------------------------------------------------------------------- importers
+
+#: Options of Blender's bundled FBX importer used for character files, passed where the importer has them.
+FBX_IMPORT_OPTIONS: dict[str, Any] = {"use_anim": False, "ignore_leaf_bones": False,
+                                      "automatic_bone_orientation": False, "use_custom_props": False}
+
+
+def import_fbx(path: Any) -> list[bpy.types.Object]:
+    """Run Blender's bundled FBX importer (add-on ``io_scene_fbx``, enabled if needed) on ``path``; returns
+    the objects it created and restores the selection. Options: :data:`FBX_IMPORT_OPTIONS` where this
+    Blender's importer has them (the same on 3.4, 4.2 and 5.0). RuntimeError when the importer fails."""
+    import addon_utils
+
+    if not hasattr(bpy.types, "IMPORT_SCENE_OT_fbx"):
+        addon_utils.enable("io_scene_fbx", default_set=True)
+    if not hasattr(bpy.types, "IMPORT_SCENE_OT_fbx"):
+        raise RuntimeError("Blender's FBX importer (add-on io_scene_fbx) is not available")
+    view_layer = bpy.context.view_layer
+    active = view_layer.objects.active
+    if active is not None and active.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    before = set(bpy.data.objects)
+    selected = [o for o in view_layer.objects if o.select_get(view_layer=view_layer)]
+    available = {p.identifier for p in bpy.ops.import_scene.fbx.get_rna_type().properties}
+    result = bpy.ops.import_scene.fbx(filepath=str(path),
+                                      **{k: v for k, v in FBX_IMPORT_OPTIONS.items() if k in available})
+    if "FINISHED" not in result:
+        raise RuntimeError(f"the FBX importer returned {result}")
+    new = [o for o in bpy.data.objects if o not in before]
+    for o in view_layer.objects:
+        o.select_set(o in selected, view_layer=view_layer)
+    view_layer.objects.active = active if active is not None and active.name in view_layer.objects else None
+    return new

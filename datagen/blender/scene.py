@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import colorsys
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -21,7 +21,7 @@ from datagen import mocap
 from datagen.blender import compat
 from datagen.blender.render_passes import face_majority, split_materials_by_part
 from datagen.blender.retarget import read_rig
-from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, load_bone_map
+from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, body_bone_map, derived_joint_names, load_bone_map
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
 from datagen.dataset.sampling import load_motion
@@ -46,6 +46,8 @@ class SampleScene:
     joint_names: list[str]
     joints_world: np.ndarray
     appearance: dict[str, Any]
+    #: canonical joints derived for this body (datagen.bodies.derived_joints), canonical order
+    derived_joints: list[str] = field(default_factory=list)
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -344,25 +346,33 @@ class SampleStage:
 
     # ----------------------------------------------------------------- the body
 
-    def _template(self, kind: str) -> bpy.types.Object:
-        """The asset body of ``kind`` as built from its files, with part ids, outside every scene."""
+    def _template(self, body: dict[str, Any]) -> bpy.types.Object:
+        """The asset body of plan body ``body`` (its ``kind``, or for kind ``"file"`` its ``file``) as built
+        from its files, with part ids and derived joints, outside every scene; built once per worker."""
         from datagen.blender.bodies import build_body
+        from datagen.blender.user_rig import build_user_rig, store_derived_joints
 
-        if kind not in self.templates:
+        kind = body["kind"]
+        key = kind if kind != "file" else f"file:{body['file']}"
+        if key not in self.templates:
             coll = bpy.data.collections.get(TEMPLATE_COLLECTION) or bpy.data.collections.new(TEMPLATE_COLLECTION)
             coll.use_fake_user = True
-            arm = build_body(kind, collection=coll)
+            if kind == "file":
+                arm = build_user_rig(body["file"], collection=coll, bone_map_dirs=body.get("bone_map_dirs") or None)
+            else:
+                arm = build_body(kind, collection=coll)
+                store_derived_joints(arm, load_bone_map(str(arm[BONE_MAP_PROP])), f"body {kind!r}: ")
             meshes = _meshes(arm)
-            ensure_part_ids(arm, load_bone_map(str(arm[BONE_MAP_PROP])), meshes)
+            ensure_part_ids(arm, body_bone_map(arm), meshes)
             for obj in [arm, *meshes]:  # the importers may link to the scene as well
                 for c in list(obj.users_collection):
                     if c != coll:
                         c.objects.unlink(obj)
-            self.templates[kind] = arm
-        return self.templates[kind]
+            self.templates[key] = arm
+        return self.templates[key]
 
-    def _copy_template(self, kind: str) -> bpy.types.Object:
-        template = self._template(kind)
+    def _copy_template(self, body: dict[str, Any]) -> bpy.types.Object:
+        template = self._template(body)
         arm = template.copy()
         arm.data = template.data.copy()
         self.scene.collection.objects.link(arm)
@@ -396,7 +406,7 @@ class SampleStage:
 
         if body["kind"] == "mannequin":
             return build_body("mannequin", height=float(body["height_m"]), rng=int(body["seed"]))
-        arm = self._copy_template(body["kind"])
+        arm = self._copy_template(body)
         _scale_body(arm, float(body["height_m"]))
         return arm
 
@@ -408,7 +418,7 @@ class SampleStage:
         arm = self._new_body(plan["body"])
         meshes = _meshes(arm)
         self._body = [arm, arm.data, *meshes, *(m.data for m in meshes)]
-        bone_map = load_bone_map(str(arm[BONE_MAP_PROP]))
+        bone_map = body_bone_map(arm)  # with the joints derived for the body (Quaternius' neck and toes, ...)
         missing = [j for j in mocap.canonical_joints() if j not in bone_map.terms]
         if missing:
             raise ValueError(f"body {plan['body']['kind']!r} does not realise the canonical joints {missing}; "
@@ -431,7 +441,8 @@ class SampleStage:
         self.set_world(plan["background"])
         self.set_floor(plan["background"])
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
-        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance)
+        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
+                           derived_joint_names(arm))
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

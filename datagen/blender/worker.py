@@ -61,6 +61,11 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
     t_render = time.perf_counter()
     names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
     appearance = dict(sample.appearance)
+    body = {"kind": plan["body"]["kind"], "height_m": plan["body"]["height_m"], "seed": plan["body"]["seed"],
+            "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio, **appearance,
+            "derived_joints": list(sample.derived_joints)}
+    if "file" in plan["body"]:  # the user's character file (body.files) and the bone map used
+        body.update(file=plan["body"]["file"], bone_map=sample.bone_map.name)
 
     def write(out_dir: Path) -> float:
         t_write = time.perf_counter()
@@ -73,8 +78,7 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             world_to_camera=world_to_camera, rig=plan["rig"], joint_names=names, joints_world=joints,
             depth=np.where(depth > 0, depth, np.inf), person=person, parts=part_ids,
             joint_parts=parts.joint_part_ids(names),
-            body={"kind": plan["body"]["kind"], "height_m": plan["body"]["height_m"], "seed": plan["body"]["seed"],
-                  "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio, **appearance},
+            body=body,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps)},
             extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},

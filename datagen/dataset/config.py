@@ -75,8 +75,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "frame_step": 4,              # candidate frames: every n-th
     },
     "body": {
-        "kinds": ["mannequin", "makehuman"],  # mannequin | makehuman | quaternius (no neck or toe joints)
+        "kinds": ["mannequin", "makehuman"],  # mannequin | makehuman | quaternius | file (one of body.files)
         "height_m": [1.55, 1.95],     # standing height range (every body is scaled to it)
+        "files": [],                  # kind "file": .glb/.gltf/.fbx/.blend characters (relative: the config's folder)
+        "bone_map_dirs": [],          # extra bone-map folders searched first (relative: the config file's folder)
     },
     "lights": {
         "count": [1, 3],
@@ -188,10 +190,12 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         raise ConfigError(f"{path}: motion.split must be 'all', 'train' or 'test', got {m['split']!r}")
     if not isinstance(m["frame_step"], int) or m["frame_step"] < 1:
         raise ConfigError(f"{path}: motion.frame_step must be a positive integer, got {m['frame_step']!r}")
-    kinds = ("mannequin", "makehuman", "quaternius")
+    kinds = ("mannequin", "makehuman", "quaternius", "file")
     b = cfg["body"]
     if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
         raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
+    _resolve_body_paths(cfg, Path.cwd())  # a config file's relative paths were resolved against its folder
+    _check_body_files(b, path)
     _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
@@ -200,6 +204,38 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
     return cfg
+
+
+def _check_body_files(b: dict[str, Any], path: str) -> None:
+    """``body.files`` (the user's characters) and ``body.bone_map_dirs``: lists of existing paths, files with a
+    supported extension, given exactly when ``body.kinds`` has ``"file"``."""
+    from datagen.bodies.user_rigs import USER_RIG_SUFFIXES
+
+    for key in ("files", "bone_map_dirs"):
+        if not isinstance(b[key], list) or not all(isinstance(f, str) and f for f in b[key]):
+            raise ConfigError(f"{path}: body.{key} must be a list of paths, got {b[key]!r}")
+    if ("file" in b["kinds"]) != bool(b["files"]):
+        raise ConfigError(f"{path}: body.kinds has 'file' but body.files is empty" if b["files"] == [] else
+                          f"{path}: body.files is set but body.kinds = {b['kinds']!r} lacks 'file'")
+    for f in b["files"]:
+        if Path(f).suffix.lower() not in USER_RIG_SUFFIXES:
+            raise ConfigError(f"{path}: body.files: {f}: unsupported file type {Path(f).suffix!r} "
+                              f"(supported: {', '.join(USER_RIG_SUFFIXES)})")
+        if not Path(f).is_file():
+            raise ConfigError(f"{path}: body.files: {f}: file not found")
+    for d in b["bone_map_dirs"]:
+        if not Path(d).is_dir():
+            raise ConfigError(f"{path}: body.bone_map_dirs: {d}: not a folder")
+
+
+def _resolve_body_paths(cfg: dict[str, Any], base: Path) -> None:
+    """Make ``body.files`` and ``body.bone_map_dirs`` absolute: relative ones against ``base`` (the config
+    file's folder; the working directory for configs given as dicts)."""
+    b = cfg["body"]
+    for key in ("files", "bone_map_dirs"):
+        if isinstance(b[key], list):
+            b[key] = [str((base / Path(f).expanduser()).resolve()) if isinstance(f, str) and f else f
+                      for f in b[key]]
 
 
 #: Keys that say where a dataset is rendered, not what it holds: a resume may change them.
@@ -238,4 +274,6 @@ def load_config(name_or_path: str | Path | None = None) -> dict[str, Any]:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return validate(_merge(DEFAULTS, data, str(path)), str(path))
+    cfg = _merge(DEFAULTS, data, str(path))
+    _resolve_body_paths(cfg, path.resolve().parent)
+    return validate(cfg, str(path))

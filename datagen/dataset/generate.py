@@ -156,6 +156,9 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
                 try:
                     rendered = run_indices(cfg, out, seed, indices, progress=lambda i, t: progress.update(),
                                            device=device)
+                except ValueError as exc:  # bad input found in Blender (e.g. a body.files character): exit 2
+                    console.write_status(out, shard, error=str(exc), warnings=list(seen))
+                    raise
                 finally:
                     console.write_status(out, shard, warnings=list(seen))
             return len(rendered)

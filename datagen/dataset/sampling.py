@@ -201,6 +201,10 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
     body = {"kind": b["kinds"][int(rng.integers(len(b["kinds"])))],
             "height_m": _uniform(rng, b["height_m"]),
             "seed": int(rng.integers(1 << 31))}
+    if body["kind"] == "file":  # which of body.files: its own stream, so that the other draws stay as they were
+        files = b["files"]
+        body["file"] = files[int(np.random.default_rng([seed, 3]).integers(len(files)))]
+        body["bone_map_dirs"] = list(b["bone_map_dirs"])
     camera = sample_intrinsics(cfg, rng).to_dict()
     if c["rig"] == "external":
         az = (float(VIEWS16[rng.integers(16)]) if c["azimuth_deg"] == "views16"

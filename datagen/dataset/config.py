@@ -190,13 +190,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         raise ConfigError(f"{path}: motion.split must be 'all', 'train' or 'test', got {m['split']!r}")
     if not isinstance(m["frame_step"], int) or m["frame_step"] < 1:
         raise ConfigError(f"{path}: motion.frame_step must be a positive integer, got {m['frame_step']!r}")
-    kinds = ("mannequin", "makehuman", "quaternius", "file")
-    b = cfg["body"]
-    if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
-        raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
-    _resolve_body_paths(cfg, Path.cwd())  # a config file's relative paths were resolved against its folder
-    _check_body_files(b, path)
-    _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
+    _check_body(cfg, path)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
     for key in ("power_w", "distance_m", "colour_temperature_k", "ambient"):
@@ -204,6 +198,17 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
     return cfg
+
+
+def _check_body(cfg: dict[str, Any], path: str) -> None:
+    """The ``[body]`` section: kinds, the user's character files, the height range."""
+    kinds = ("mannequin", "makehuman", "quaternius", "file")
+    b = cfg["body"]
+    if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
+        raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
+    _resolve_body_paths(cfg, Path.cwd())  # a config file's relative paths were resolved against its folder
+    _check_body_files(b, path)
+    _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
 
 
 def _check_body_files(b: dict[str, Any], path: str) -> None:

@@ -199,7 +199,7 @@ def test_quaternius_and_detected_rigs_render_in_datasets(tmp_path: Path, rig_dir
     assert main(["--config", str(config), "--out", str(out), "--num", "1", "--seed", "4"]) == 0
     _check_dataset(out, 1, ["neck", "l_toe", "r_toe"])
     out = tmp_path / "mixamo"
-    config = _config(tmp_path, f'kinds = ["file", "makehuman"]\nfiles = ["{rig_dir / "mixamo.fbx"}"]')
+    config = _config(tmp_path, f'kinds = ["file", "makehuman"]\nfiles = ["{rig_dir / "hero_mixamo.fbx"}"]')
     assert main(["--config", str(config), "--out", str(out), "--num", "3", "--seed", "4"]) == 0
     proc = run_checker(out)
     assert proc.returncode == 0, proc.stdout + proc.stderr

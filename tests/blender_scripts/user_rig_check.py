@@ -4,7 +4,7 @@ import them through ``datagen.blender.user_rig`` and measure them against an ind
 ``make_rigs(DIR)`` builds the MakeHuman body, renames every bone ("bn_" + lower-case name), turns it
 by 90 degrees about Z and moves it off the origin, and writes it as ``custom.glb``, ``custom.fbx`` and
 ``custom.blend`` with a bone map ``custom.posesynth.json`` next to each (the map leaves the upper neck
-and the toes unrealised, so they are derived). It also writes ``mixamo.fbx`` (the same body with
+and the toes unrealised, so they are derived). It also writes ``hero_mixamo.fbx`` (the same body with
 Mixamo bone names, no bone map: auto-detected) and the bad inputs of :data:`BAD_INPUTS`.
 ``check_rigs(DIR)`` builds each and returns measured values; ``assert_rig_checks`` holds every
 Blender version to the same expectations. The oracle is the original MakeHuman body's canonical
@@ -136,8 +136,8 @@ def make_rigs(out: Path) -> dict[str, Path]:
             eb.tail = eb.head + (ebs[parent].tail - ebs[parent].head) * 0.3
             eb.parent = ebs[parent]
             eb.use_deform = False
-    files["mixamo.fbx"] = out / "mixamo.fbx"
-    _export("fbx", files["mixamo.fbx"])
+    files["hero_mixamo.fbx"] = out / "hero_mixamo.fbx"
+    _export("fbx", files["hero_mixamo.fbx"])
     # bad inputs
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mesh = bpy.data.meshes.new("Cube")
@@ -205,7 +205,7 @@ def check_rigs(folder: Path) -> dict[str, Any]:
     from datagen.bodies.user_rigs import UserRigError
 
     out: dict[str, Any] = {"version": list(compat.BLENDER_VERSION), "oracle": _oracle(), "built": {}, "errors": {}}
-    for name in ("custom.glb", "custom.fbx", "custom.blend", "mixamo.fbx"):
+    for name in ("custom.glb", "custom.fbx", "custom.blend", "hero_mixamo.fbx"):
         bpy.ops.wm.read_factory_settings(use_empty=True)
         out["built"][name] = _measure(build_user_rig(folder / name))
     for name in BAD_INPUTS:
@@ -239,7 +239,7 @@ def assert_rig_checks(r: dict[str, Any], folder: Path) -> None:
         assert b["matrix_dev"] < 1e-6 and b["mesh_matrix_dev"] < 1e-6, where
         assert b["weight_sum_dev"] < 1e-4, where
         assert 1.6 < b["height"] < 1.7, (where, b["height"])
-    mix = r["built"]["mixamo.fbx"]
+    mix = r["built"]["hero_mixamo.fbx"]
     assert mix["bone_map"] == "mixamo" and mix["derived"] == ["neck"], mix["bone_map"]
     for name, words in BAD_INPUTS.items():
         e = r["errors"][name]

@@ -53,7 +53,6 @@ from datagen.bodies.bone_map import (
     BONE_MAP_PROP,
     DERIVED_PROP,
     BoneMap,
-    load_bone_map,
 )
 from datagen.bodies.derived_joints import derive_joints
 from datagen.bodies.user_rigs import USER_RIG_SUFFIXES, DirsArg, UserRigError, choose_bone_map
@@ -253,14 +252,13 @@ def store_derived_joints(arm: bpy.types.Object, bone_map: BoneMap, where: str = 
     return list(derived)
 
 
-# long function: one linear import-and-normalise sequence whose steps share the importer's bookkeeping sets
-def build_user_rig(path: str | Path, data_dir: str | Path | None = None, name: str | None = None,
-                   collection: bpy.types.Collection | None = None, bone_map_dirs: DirsArg = None,
-                   ) -> bpy.types.Object:
+def build_user_rig(path: str | Path, name: str | None = None, collection: bpy.types.Collection | None = None,
+                   bone_map_dirs: DirsArg = None) -> bpy.types.Object:
     """Import character file ``path`` (.glb/.gltf/.fbx/.blend) as a normalised body (module docstring).
 
-    ``bone_map_dirs`` go first on the bone-map search path; ``data_dir`` is unused (asset-body
-    signature). Returns the armature object, tagged ``posesynth_body = "file"``, ``posesynth_file``,
+    ``name`` is the armature object's name (default: the file's stem), ``collection`` where the objects
+    are linked (default: the scene's master collection), ``bone_map_dirs`` go first on the bone-map
+    search path. Returns the armature object, tagged ``posesynth_body = "file"``, ``posesynth_file``,
     ``posesynth_bone_map`` (a built-in map's name or the map file's path), ``posesynth_height`` (metres,
     as imported), ``posesynth_derived_joints``. Raises UserRigError naming the file.
     """
@@ -303,7 +301,6 @@ def build_user_rig(path: str | Path, data_dir: str | Path | None = None, name: s
     builtin = bone_map.path.resolve().parent == BONE_MAP_DIR.resolve()
     arm[BONE_MAP_PROP] = bone_map.name if builtin else str(bone_map.path.resolve())
     try:
-        load_bone_map(str(arm[BONE_MAP_PROP]))
         store_derived_joints(arm, bone_map, f"{path}: ")
     except UserRigError:
         for o in (*meshes, arm):

@@ -252,3 +252,36 @@ def test_user_rigs_and_datasets_in_blender_binary(tmp_path: Path) -> None:
     assert proc.returncode == 2, proc.stdout[-3000:] + proc.stderr[-3000:]
     status = json.loads(status_path(bad, (0, 1)).read_text())
     assert "corrupt.fbx: cannot read the file" in status["error"]
+
+
+def test_derived_joint_rules_on_the_quaternius_skeleton() -> None:
+    """The rules of datagen.bodies.derived_joints on Quaternius' joints (read without Blender) and a synthetic
+    foot mesh: the upper neck at 0.513 of neck base -> head, the ball of the foot at 0.775 of heel -> tip."""
+    import numpy as np
+
+    from datagen.bodies.derived_joints import BALL_FRACTION, NECK_FRACTION, derive_joints
+
+    sk = read_gltf_skeleton(data_dir() / QUATERNIUS_FILE)
+    bone_map = load_bone_map("quaternius")
+    heads = dict(sk.positions)
+    children = {p: c for c, p in reversed(list(sk.parents.items())) if p is not None}
+    tails = {b: sk.end_sites.get(b, heads[children[b]] if b in children else heads[b] + [0, 0, 0.05])
+             for b in heads}
+    tails["Chest"] = heads["Neck"]  # as datagen.blender.bodies._tail_targets does
+    P = bone_map.canonical_positions(heads, tails)
+    ankle, tip = P["l_ankle"], P["l_toe_tip"]
+    d = (tip - ankle) * [1, 1, 0]
+    d /= np.linalg.norm(d)
+    heel = ankle - 0.06 * d
+    foot = np.array([heel + s * (tip + 0.01 * d - heel) for s in np.linspace(0, 1, 50)])  # heel to 1 cm past the tip
+    derived, missing = derive_joints(bone_map, heads, tails, sk.parents, foot, ["Foot.L"] * len(foot))
+    assert missing == ["r_toe"] and list(derived) == ["neck", "l_toe"]  # no right-foot vertices here
+    full = bone_map.canonical_positions(heads, tails)
+    pos = {j: sum(w * (heads[b] if e == "head" else tails[b]) for w, e, b in t) for j, t in derived.items()}
+    assert np.allclose(pos["neck"], full["spine_upper"] + NECK_FRACTION * (full["head"] - full["spine_upper"]))
+    s_heel, s_tip = float((heel - ankle) @ d), float((tip + 0.01 * d - ankle) @ d)
+    s_ball = s_heel + BALL_FRACTION * (s_tip - s_heel)
+    assert float((pos["l_toe"] - ankle) @ d) == pytest.approx(s_ball, abs=1e-9)
+    t = float((pos["l_toe"] - ankle) @ (tip - ankle)) / float((tip - ankle) @ (tip - ankle))
+    assert np.allclose(pos["l_toe"], ankle + t * (tip - ankle))  # on the ankle -> toe-tip line
+    assert sum(w for w, _, _ in derived["l_toe"]) == pytest.approx(1.0)

@@ -78,6 +78,7 @@ def test_file_bodies_leave_the_other_draws_as_they_were(tmp_path: Path) -> None:
     for i in range(24):
         p0, p1 = plan_sample(base, clips, 5, i), plan_sample(files, clips, 5, i)
         k0, k1 = p0["body"].pop("kind"), p1["body"].pop("kind")
+        p0["body"].pop("shape"), p1["body"].pop("shape")  # MakeHuman draws a shape, a file body none
         assert (k0, k1) in (("mannequin", "mannequin"), ("makehuman", "file"))
         if k1 == "file":
             drawn.add(Path(p1["body"].pop("file")).name)

@@ -11,8 +11,6 @@ and it comes back to 10 µm after one constant shift; the other suits match Make
 
 from __future__ import annotations
 
-import gzip
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -30,51 +28,30 @@ from datagen.bodies.clothes import (
     read_mhclo,
     scale_matrix,
 )
+from datagen.bodies.mh_shape import MacroShape, base_vertices, shaped_vertices
+from datagen.bodies.obj import read_obj
 from datagen.core.paths import data_dir
 
 #: The items the tests read (a fixed list: the tests do not grow with the data folder).
 ITEMS = ("female_casualsuit01", "female_elegantsuit01", "female_sportsuit01", "male_casualsuit04",
          "male_casualsuit06", "male_elegantsuit01", "male_worksuit01", "shoes01", "shoes02")
-MACRO_DIR = "bodies/makehuman/targets/macrodetails"
 
 
-@lru_cache(maxsize=1)
 def base() -> np.ndarray:
-    return ba.read_obj(asset_path(ba.MAKEHUMAN_FILES["mesh"])).vertices
+    return base_vertices()
 
 
-@lru_cache(maxsize=4)
 def default_human(gender: float) -> np.ndarray:
     """MakeHuman's default human of ``gender`` (age 25, average muscle and weight, ethnic shares 1/3), base.obj
-    frame. Uses datagen.bodies.mh_shape where the shapes work is merged; else sums its 8 macro targets."""
-    try:
-        from datagen.bodies.mh_shape import MacroShape, shaped_vertices  # type: ignore[import-not-found]
-    except ImportError:
-        pass
-    else:
-        return shaped_vertices(MacroShape(gender=gender))
-    out = base().copy()
-    poles = {"female": 1.0 - gender, "male": gender}
-    for sex, w in poles.items():
-        names = [(f"{e}-{sex}-young.target.gz", w / 3) for e in ("african", "asian", "caucasian")]
-        names.append((f"universal-{sex}-young-averagemuscle-averageweight.target.gz", w))
-        for name, weight in names:
-            if weight == 0:
-                continue
-            with gzip.open(asset_path(f"{MACRO_DIR}/{name}"), "rt") as fh:
-                lines = [line for line in fh if line.strip() and not line.startswith("#")]
-            if not lines:  # MakeHuman's average targets may be empty
-                continue
-            rows = np.loadtxt(lines, ndmin=2)
-            out[rows[:, 0].astype(int)] += weight * rows[:, 1:4]
-    return out
+    frame (decimetres)."""
+    return shaped_vertices(MacroShape(gender=gender))
 
 
 def residual(name: str, vertices: np.ndarray, shift: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per-vertex distance (dm) between the item fitted to ``vertices`` and its .obj; with ``shift`` after the
     median translation (returned too)."""
     item = load_clothes(name)
-    diff = fit_clothes(item, vertices) - ba.read_obj(item.obj_file).vertices
+    diff = fit_clothes(item, vertices) - read_obj(item.obj_file).vertices
     t = np.median(diff, axis=0) if shift else np.zeros(3)
     return np.linalg.norm(diff - t, axis=1), t
 
@@ -101,7 +78,7 @@ def test_list_and_read_the_shared_clothes() -> None:
     assert shoes.is_shoes and shoes.z_depth == 5 and shoes.weights_file.name == "shoes01.mhw"
     for name in ITEMS:  # every garment vertex has its reference line, in the .obj's order
         item = load_clothes(name)
-        assert len(item.refs) == len(ba.read_obj(item.obj_file).vertices)
+        assert len(item.refs) == len(read_obj(item.obj_file).vertices)
         np.testing.assert_allclose(item.weights.sum(axis=1), 1.0, atol=2e-5)
 
 
@@ -407,6 +384,15 @@ def test_a_stage_dresses_samples_and_the_mask_and_parts_cover_the_clothes(tmp_pa
         counts.append({name: len(getattr(bpy.data, name)) for name in
                        ("objects", "meshes", "materials", "images", "node_groups")})
     assert counts[4:8] == counts[8:], counts  # nothing piles up once every item's template exists
+    # a shaped sample's garments are refitted to its shape: as fitted from scratch, then scaled with the body
+    plan = next(p for p in plans if p["body"]["shape"] is not None)
+    sample = stage.build(plan)
+    shaped = ba.load_makehuman(shape=MacroShape.from_dict(plan["body"]["shape"]))
+    base_shaped = shaped_vertices(MacroShape.from_dict(plan["body"]["shape"]))
+    for m in (m for m in sample.meshes if CLOTHES_PROP in m):
+        expected = fit_clothes(load_clothes(m[CLOTHES_PROP]), base_shaped) @ ba.OBJ_TO_BLENDER.T + shaped.translation
+        co = np.array([v.co[:] for v in m.data.vertices])
+        np.testing.assert_allclose(co, expected * plan["body"]["height_m"] / shaped.height, atol=2e-5)
 
     plan = plans[0]
     sample = stage.build(plan)

@@ -32,6 +32,8 @@ from datagen.blender.bodies import _add_armature_modifier, _set_weights, _shade_
 from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import asset_path
 from datagen.bodies.clothes import Clothes, clothes_weights, fit_clothes, hidden_body_vertices, load_clothes
+from datagen.bodies.mh_shape import base_vertices
+from datagen.bodies.obj import read_obj
 from datagen.bodies.skins import read_mhmat
 
 #: Vertex group of the body mesh holding the vertices the clothes hide.
@@ -46,7 +48,7 @@ CLOTHES_PROP = "posesynth_clothes"
 def _makehuman(data_dir: str | None) -> tuple[ba.MakeHumanBody, np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]]]:
     """The MakeHuman body, ``base.obj``'s vertices (dm) and the rig's weights on base-mesh indices (cached)."""
     body = ba.load_makehuman(data_dir)
-    base = ba.read_obj(asset_path(ba.MAKEHUMAN_FILES["mesh"], data_dir)).vertices
+    base = base_vertices(data_dir)
     raw = ba.read_weights(asset_path(ba.MAKEHUMAN_FILES["weights"], data_dir))
     return body, base, {b.name: raw[b.name] for b in body.bones}
 
@@ -73,7 +75,7 @@ def texture_material(name: str, texture: Path, colour: Sequence[float], roughnes
 
 def _garment_mesh(name: str, item: Clothes, world: np.ndarray) -> bpy.types.Mesh:
     """Mesh data of a garment at ``world`` (metres) with the .obj's faces and UVs, smooth shaded."""
-    obj = ba.read_obj(item.obj_file)
+    obj = read_obj(item.obj_file)
     mesh = bpy.data.meshes.new(name)
     bounds = np.concatenate([[0], np.cumsum(obj.face_sizes)])
     faces = [obj.face_vertices[bounds[i]:bounds[i + 1]].tolist() for i in range(len(obj.face_sizes))]

@@ -22,7 +22,7 @@ frame of ``base.obj`` and of the offsets):
 ``p_i = sum_k w_ik B[r_ik] + S d_i``, with ``B`` the (shaped) base-mesh vertices and ``S`` the
 diagonal scale ``S_aa = |B[v1, a] - B[v2, a]| / d`` of the ``x/y/z_scale`` lines (``a`` = x, y, z of
 the base mesh; 1 when a line is missing). Because the garment follows ``B``, the same call fits any
-shape of the body (``datagen.bodies.mh_shape.shaped_vertices``). World coordinates follow as for the
+shape of the body (:func:`datagen.bodies.mh_shape.shaped_vertices`). World coordinates follow as for the
 body: ``p @ OBJ_TO_BLENDER.T + MakeHumanBody.translation`` (metres, Z up, front -Y).
 
 Measured (``tests/test_clothes.py``): the garments were **not** authored on the raw ``base.obj``

@@ -75,8 +75,21 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "frame_step": 4,              # candidate frames: every n-th
     },
     "body": {
-        "kinds": ["mannequin", "makehuman"],  # mannequin | makehuman | quaternius (no neck or toe joints)
+        "kinds": ["mannequin", "makehuman"],  # mannequin | makehuman | quaternius | file (one of body.files)
         "height_m": [1.55, 1.95],     # standing height range (every body is scaled to it)
+        "files": [],                  # kind "file": .glb/.gltf/.fbx/.blend characters (relative: the config's folder)
+        "bone_map_dirs": [],          # extra bone-map folders searched first (relative: the config file's folder)
+        # MakeHuman macro shape per sample (other bodies ignore it), ranges drawn uniformly (docs/bodies.md, "Shapes")
+        "shape": {
+            "enabled": True,              # false: the raw base mesh (label body.shape = null)
+            "gender": [0.0, 1.0],         # 0 female .. 1 male
+            "age_years": [18.0, 70.0],    # years on MakeHuman's age scale (1 .. 90)
+            "muscle": [0.0, 1.0],         # 0 least .. 0.5 average .. 1 most
+            "weight": [0.0, 1.0],         # 0 thinnest .. 0.5 average .. 1 heaviest
+            "height": [0.0, 1.0],         # the body is then scaled to height_m: changes proportions, not stature
+            "proportions": [0.0, 1.0],    # 0 uncommon .. 0.5 regular .. 1 ideal
+            "ethnic": [1.0, 1.0, 1.0],    # Dirichlet concentrations of the african, asian, caucasian shares
+        },
         # MakeHuman bodies only: "random" = one outfit and one pair of shoes drawn per sample, "none" (or [])
         # = no clothes, or a list of item names (bodies/makehuman/clothes/NAME) worn by every MakeHuman sample
         "clothes": "random",
@@ -122,6 +135,34 @@ def _check_range(cfg: dict[str, Any], section: str, key: str, path: str, low: fl
         raise ConfigError(f"{path}: {section}.{key} = {value!r} has low > high")
     if (low is not None and lo < low) or (high is not None and hi > high):
         raise ConfigError(f"{path}: {section}.{key} = {value!r} must lie within [{low}, {high}]")
+
+
+#: Bounds of the ``body.shape`` ranges (MakeHuman macro values are 0..1; ages in years).
+SHAPE_BOUNDS: dict[str, tuple[float, float]] = {"gender": (0.0, 1.0), "age_years": (1.0, 90.0),
+                                                "muscle": (0.0, 1.0), "weight": (0.0, 1.0),
+                                                "height": (0.0, 1.0), "proportions": (0.0, 1.0)}
+
+
+def _check_shape(cfg: dict[str, Any], path: str) -> None:
+    """``body.shape``: a table of some of the keys of DEFAULTS (the others default), each range within
+    :data:`SHAPE_BOUNDS`, ``enabled`` a boolean, ``ethnic`` three positive numbers."""
+    spec, defaults = cfg["body"]["shape"], DEFAULTS["body"]["shape"]
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{path}: body.shape must be a table (keys {', '.join(defaults)}), got {spec!r}")
+    unknown = sorted(set(spec) - set(defaults))
+    if unknown:
+        raise ConfigError(f"{path}: unknown key body.shape.{unknown[0]}; valid keys in body.shape: "
+                          f"{', '.join(defaults)}")
+    cfg["body"]["shape"] = spec = {**copy.deepcopy(defaults), **spec}
+    if not isinstance(spec["enabled"], bool):
+        raise ConfigError(f"{path}: body.shape.enabled must be true or false, got {spec['enabled']!r}")
+    for key, (low, high) in SHAPE_BOUNDS.items():
+        _check_range({"body.shape": spec}, "body.shape", key, path, low, high)
+    eth = spec["ethnic"]
+    if (not isinstance(eth, list) or len(eth) != 3 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in eth)):
+        raise ConfigError(f"{path}: body.shape.ethnic must be 3 positive numbers (Dirichlet concentrations of "
+                          f"the african, asian, caucasian shares), got {eth!r}")
 
 
 def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
@@ -203,13 +244,53 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
 
 
 def _check_body(cfg: dict[str, Any], path: str) -> None:
-    """[body]: kinds, height range; ``body.clothes``: "random", "none" or a list of known, distinct item names;
-    ``body.unclothed_p`` in [0, 1]."""
-    kinds = ("mannequin", "makehuman", "quaternius")
+    """The ``[body]`` section: kinds, the user's character files, the height range, the MakeHuman shape ranges
+    and clothes."""
+    kinds = ("mannequin", "makehuman", "quaternius", "file")
     b = cfg["body"]
     if not isinstance(b["kinds"], list) or not b["kinds"] or any(k not in kinds for k in b["kinds"]):
         raise ConfigError(f"{path}: body.kinds must be a non-empty list from {', '.join(kinds)}, got {b['kinds']!r}")
+    _resolve_body_paths(cfg, Path.cwd())  # a config file's relative paths were resolved against its folder
+    _check_body_files(b, path)
     _check_range(cfg, "body", "height_m", path, 1.4, 2.1)
+    _check_shape(cfg, path)
+    _check_clothes(b, path)
+
+
+def _check_body_files(b: dict[str, Any], path: str) -> None:
+    """``body.files`` (the user's characters) and ``body.bone_map_dirs``: lists of existing paths, files with a
+    supported extension, given exactly when ``body.kinds`` has ``"file"``."""
+    from datagen.bodies.user_rigs import USER_RIG_SUFFIXES
+
+    for key in ("files", "bone_map_dirs"):
+        if not isinstance(b[key], list) or not all(isinstance(f, str) and f for f in b[key]):
+            raise ConfigError(f"{path}: body.{key} must be a list of paths, got {b[key]!r}")
+    if ("file" in b["kinds"]) != bool(b["files"]):
+        raise ConfigError(f"{path}: body.kinds has 'file' but body.files is empty" if b["files"] == [] else
+                          f"{path}: body.files is set but body.kinds = {b['kinds']!r} lacks 'file'")
+    for f in b["files"]:
+        if Path(f).suffix.lower() not in USER_RIG_SUFFIXES:
+            raise ConfigError(f"{path}: body.files: {f}: unsupported file type {Path(f).suffix!r} "
+                              f"(supported: {', '.join(USER_RIG_SUFFIXES)})")
+        if not Path(f).is_file():
+            raise ConfigError(f"{path}: body.files: {f}: file not found")
+    for d in b["bone_map_dirs"]:
+        if not Path(d).is_dir():
+            raise ConfigError(f"{path}: body.bone_map_dirs: {d}: not a folder")
+
+
+def _resolve_body_paths(cfg: dict[str, Any], base: Path) -> None:
+    """Make ``body.files`` and ``body.bone_map_dirs`` absolute: relative ones against ``base`` (the config
+    file's folder; the working directory for configs given as dicts)."""
+    b = cfg["body"]
+    for key in ("files", "bone_map_dirs"):
+        if isinstance(b[key], list):
+            b[key] = [str((base / Path(f).expanduser()).resolve()) if isinstance(f, str) and f else f
+                      for f in b[key]]
+
+
+def _check_clothes(b: dict[str, Any], path: str) -> None:
+    """``body.clothes``: "random", "none" or a list of known, distinct item names; ``body.unclothed_p`` in [0, 1]."""
     clothes = b["clothes"]
     p = b["unclothed_p"]
     if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
@@ -266,4 +347,6 @@ def load_config(name_or_path: str | Path | None = None) -> dict[str, Any]:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return validate(_merge(DEFAULTS, data, str(path)), str(path))
+    cfg = _merge(DEFAULTS, data, str(path))
+    _resolve_body_paths(cfg, path.resolve().parent)
+    return validate(cfg, str(path))

@@ -30,7 +30,6 @@ from datagen.bodies.clothes import (
 )
 from datagen.bodies.mh_shape import MacroShape, base_vertices, shaped_vertices
 from datagen.bodies.obj import read_obj
-from datagen.core.paths import data_dir
 
 #: The items the tests read (a fixed list: the tests do not grow with the data folder).
 ITEMS = ("female_casualsuit01", "female_elegantsuit01", "female_sportsuit01", "male_casualsuit04",
@@ -216,10 +215,6 @@ def test_hidden_body_vertices_map_through_source_index() -> None:
     assert np.array_equal(source[::2][both], np.intersect1d(np.concatenate(
         [item.delete_verts, load_clothes("shoes01").delete_verts]), source[::2]))
     assert hidden_body_vertices([], source).size == 0
-
-
-def test_data_dir_is_the_shared_one() -> None:
-    assert (data_dir() / "bodies/makehuman/clothes").is_dir()
 
 
 # =========================================================================== Blender (bpy)

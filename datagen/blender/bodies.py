@@ -50,6 +50,7 @@ from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import BodyAssetError, asset_path
 from datagen.bodies.bone_map import BODY_PROP, BONE_MAP_DIR, BONE_MAP_PROP, BoneMap, load_bone_map
 from datagen.bodies.gltf import QUATERNIUS_FILE, GltfSkeleton, read_gltf_skeleton
+from datagen.bodies.landmarks import MESH_NAME_PROP
 
 #: Bone maps of the asset bodies.
 MAKEHUMAN_BONE_MAP = "makehuman_cmu_mb"
@@ -303,6 +304,7 @@ def build_makehuman(data_dir: str | Path | None = None, name: str = "MakeHuman",
     mesh.update()
     mesh_obj = bpy.data.objects.new(f"{name}_Body", mesh)
     coll.objects.link(mesh_obj)
+    mesh_obj[MESH_NAME_PROP] = "Body"
     mesh_obj.parent = arm_obj
     _set_weights(mesh_obj, {b.name: body.weights[b.name] for b in body.bones})
     _add_armature_modifier(mesh_obj, arm_obj)
@@ -443,6 +445,7 @@ def build_quaternius(data_dir: str | Path | None = None, name: str = "Quaternius
         base = m.name.rsplit(".", 1)[0] if m.name[-4:-3] == "." and m.name[-3:].isdigit() else m.name
         m.name = f"{name}_{base}"
         m.data.name = m.name
+        m[MESH_NAME_PROP] = base  # the glTF mesh name, as the bone map's landmarks name it
     _set_bone_tails(arm_obj, bone_map, ends)
     for m in meshes:
         _normalise_weights(m, skeleton.joint_names)

@@ -26,7 +26,9 @@ What :func:`build_mannequin` makes:
 * custom properties on the armature object: ``posesynth_body = "mannequin"``,
   ``posesynth_height`` (m), ``posesynth_seed`` (int; -1 when the proportions
   were not drawn from an int seed), ``posesynth_proportions`` (JSON of the
-  proportion factors, enough to rebuild the same body) and on the mesh object
+  proportion factors, enough to rebuild the same body), ``posesynth_landmarks``
+  (JSON: the face landmarks of :func:`datagen.bodies.body_mesh.face_landmarks`, in the
+  bone-map ``"landmarks"`` grammar) and on the mesh object
   ``posesynth_parts`` / ``posesynth_material_groups`` (JSON lists).
 """
 
@@ -43,6 +45,7 @@ from datagen.blender.context import edit_mode
 from datagen.bodies.appearance import sample_appearance
 from datagen.bodies.body_mesh import BodyMesh, build_body_mesh
 from datagen.bodies.body_model import DEFAULT_HEIGHT, MATERIAL_GROUPS, PART_NAMES, BodyModel, make_body_model
+from datagen.bodies.landmarks import LANDMARKS_PROP, landmarks_to_json
 
 #: Value of the ``posesynth_body`` custom property of a mannequin armature.
 BODY_KIND = "mannequin"
@@ -167,6 +170,7 @@ def build_mannequin(name: str = "Mannequin", height: float = DEFAULT_HEIGHT,
     arm_obj["posesynth_height"] = float(body.height)
     arm_obj["posesynth_seed"] = -1 if body.seed is None else int(body.seed)
     arm_obj["posesynth_proportions"] = json.dumps(body.factors, sort_keys=True)
+    arm_obj[LANDMARKS_PROP] = json.dumps(landmarks_to_json(mesh.landmarks))
     return arm_obj
 
 

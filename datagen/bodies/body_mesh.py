@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from datagen.bodies.body_model import JOINT_NAMES, MATERIAL_GROUPS, PART_IDS, BodyModel, mirror_name
+from datagen.bodies.landmarks import Landmark, surface_point_weights, triangulate
 
 # =========================================================================== mesh
 
@@ -24,6 +25,8 @@ class BodyMesh:
         face_materials: ``(F,)`` int32 material slot of each face, index into :data:`MATERIAL_GROUPS`.
         weights: ``(V, 31)`` skin weights per bone of :data:`JOINT_NAMES`; each row sums to 1.
         bone_names: the weight columns' bone names.
+        landmarks: the face landmarks (COCO's nose, eyes, ears) as points of the head's surface
+            (barycentric combinations of one triangle's vertices; :func:`face_landmarks`).
     """
 
     vertices: np.ndarray
@@ -32,6 +35,7 @@ class BodyMesh:
     face_materials: np.ndarray
     weights: np.ndarray
     bone_names: tuple[str, ...] = JOINT_NAMES
+    landmarks: dict[str, Landmark] = field(default_factory=dict)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -208,7 +212,45 @@ def build_body_mesh(body: BodyModel, detail: float = 1.0) -> BodyMesh:
     # ---- mirror the left limbs
     left_parts = [p for p in parts if p.name.startswith("left_")]
     parts += [_mirror_part(p) for p in left_parts]
-    return _assemble(parts)
+    mesh = _assemble(parts)
+    return BodyMesh(mesh.vertices, mesh.faces, mesh.part_ids, mesh.face_materials, mesh.weights,
+                    landmarks=face_landmarks(body, mesh))
+
+
+def face_landmark_targets(body: BodyModel) -> dict[str, np.ndarray]:
+    """Where the mannequin's face landmarks are meant to be (world metres, rest), from the head's shape.
+
+    The head is an ellipsoid (centre ``c``, radii rx, ry, rz along X, Y, Z) with a nose in front
+    (:func:`_head_parts`). Nose: the front of the nose's middle section. Eyes: on the ellipsoid's
+    front at x = +-0.4 rx (an adult's 6 cm between the pupils for rx = 7.5 cm) and 2 % of rz above
+    its centre (the eyes sit at half the head's height). Ears: the ellipsoid's lateral extremes
+    (x = +-rx) at the centre's depth, 10 % of rz below its centre.
+    """
+    sh = body.shape
+    rx, ry, rz = sh["head_rx"], sh["head_ry"], sh["head_rz"]
+    c = np.array([0.0, -sh["head_forward"], body.height - rz])
+    nose_c = c + np.array([0.0, -ry + 0.3 * sh["nose_r"], -0.12 * rz])
+    out = {"nose": nose_c + np.array([0.0, -1.8 * sh["nose_r"], 0.0])}
+    ex, ez = 0.4, 0.02
+    ey = -ry * math.sqrt(1.0 - ex * ex - ez * ez)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        out[f"{side}_eye"] = c + np.array([sign * ex * rx, ey, ez * rz])
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        out[f"{side}_ear"] = c + np.array([sign * rx, 0.0, -0.1 * rz])
+    return out
+
+
+def face_landmarks(body: BodyModel, mesh: BodyMesh) -> dict[str, Landmark]:
+    """The mannequin's face landmarks: the points of the head part's surface nearest to
+    :func:`face_landmark_targets` (vertex ids of ``mesh`` with barycentric weights)."""
+    head = mesh.part_ids == PART_IDS["head"]
+    faces = [f for f in mesh.faces if all(head[v] for v in f)]
+    tris = triangulate(faces)
+    out = {}
+    for name, target in face_landmark_targets(body).items():
+        ids, weights, _ = surface_point_weights(mesh.vertices, tris, target)
+        out[name] = Landmark(name, ids, weights)
+    return out
 
 
 def _head_parts(body: BodyModel, spacing: float, n: Callable[[int], int]) -> list[_Part]:

@@ -12,6 +12,7 @@ import numpy as np
 
 from datagen import mocap
 from datagen.bodies.assets import asset_path
+from datagen.bodies.landmarks import Landmark, parse_landmarks
 from datagen.core.files import load_json
 
 #: Custom property (on a body's armature object) with the body kind.
@@ -25,7 +26,8 @@ BONE_MAP_DIR = Path(__file__).resolve().parent / "bone_maps"
 #: Bone-map value of a bone that realises no canonical segment and keeps its rest pose relative to its parent.
 FOLLOW_PARENT = "follow_parent"
 
-_BONE_MAP_KEYS = {"kind", "name", "description", "body", "rig", "root", "rest_pose", "unrealised", "bones", "joints"}
+_BONE_MAP_KEYS = {"kind", "name", "description", "body", "rig", "root", "rest_pose", "unrealised", "bones", "joints",
+                  "landmarks"}
 
 
 class BoneMapError(ValueError):
@@ -59,6 +61,8 @@ class BoneMap:
         unrealised: canonical joints that no bone end realises.
         joints: explicit canonical joint positions on the rig (``"joints"`` in the file): joint -> terms
             (weights sum to 1); see :meth:`joint_terms` for the derived ones.
+        landmarks: face landmarks as mesh-vertex combinations (``"landmarks"``, optional;
+            :mod:`datagen.bodies.landmarks`), COCO order; empty when the file has none.
         body, rig, description: free-form metadata.
     """
 
@@ -69,6 +73,7 @@ class BoneMap:
     rest_pose: str | None = None
     unrealised: tuple[str, ...] = ()
     joints: dict[str, tuple[JointTerm, ...]] = field(default_factory=dict)
+    landmarks: dict[str, Landmark] = field(default_factory=dict)
     body: str | None = None
     rig: str | None = None
     description: str = ""
@@ -191,7 +196,8 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
     joint names, duplicate bones, two bones realising the same segment or
     pointing to the same joint, a segment whose tail is not below its head in
     the canonical tree, a bad root, canonical joints neither realised nor listed
-    in ``"unrealised"``, and malformed entries.
+    in ``"unrealised"``, malformed entries, and malformed ``"landmarks"`` (unknown names, bad vertex ids
+    or weights; the vertex ids are checked against the built body's meshes when it is built).
     """
     path = _bone_map_path(name_or_path)
     data, errors = _read_bone_map_json(path)
@@ -206,12 +212,13 @@ def load_bone_map(name_or_path: str | Path) -> BoneMap:
                                   or ".." in Path(rest_pose).parts):
         errors.append(f"'rest_pose' must be null or a path relative to the data directory, got {rest_pose!r}")
     unrealised_raw = _parse_unrealised(data.get("unrealised", []), mapped, joints, errors)
+    landmarks = parse_landmarks(data.get("landmarks", {}), errors)
     if errors:
         raise BoneMapError(f"{path}: invalid bone map:\n  - " + "\n  - ".join(errors))
     return BoneMap(
         name=str(data.get("name") or path.stem), path=path, bones=bones, root=root, rest_pose=rest_pose,
-        unrealised=tuple(unrealised_raw), joints=joints, body=data.get("body"), rig=data.get("rig"),
-        description=str(data.get("description", "")),
+        unrealised=tuple(unrealised_raw), joints=joints, landmarks=landmarks, body=data.get("body"),
+        rig=data.get("rig"), description=str(data.get("description", "")),
     )
 
 

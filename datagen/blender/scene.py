@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import colorsys
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -19,6 +19,7 @@ import numpy as np
 
 from datagen import mocap
 from datagen.blender import compat
+from datagen.blender.landmarks import face_keypoints
 from datagen.blender.render_passes import face_majority, split_materials_by_part
 from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, load_bone_map
@@ -35,7 +36,8 @@ RETARGET_WINDOW_S = 1.0
 
 @dataclass
 class SampleScene:
-    """The built scene of a sample."""
+    """The built scene of a sample (``joints_world``: canonical joints, ``keypoints_world``: the face keypoints
+    ``keypoint_names`` of :func:`datagen.blender.landmarks.face_keypoints`; world metres, posed)."""
 
     scene: bpy.types.Scene
     armature: bpy.types.Object
@@ -46,6 +48,9 @@ class SampleScene:
     joint_names: list[str]
     joints_world: np.ndarray
     appearance: dict[str, Any]
+    keypoint_names: list[str] = field(default_factory=list)
+    keypoints_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    keypoint_source: str = "none"
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -428,10 +433,12 @@ class SampleStage:
         frame = int(plan["frame"]) - start
         pose_frame(arm, result, frame)
         names, joints = posed_joints(arm, result)
+        kp_names, kp_world, kp_source = face_keypoints(arm, meshes, bone_map)
         self.set_world(plan["background"])
         self.set_floor(plan["background"])
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
-        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance)
+        return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
+                           kp_names, kp_world, kp_source)
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

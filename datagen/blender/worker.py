@@ -60,6 +60,7 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
                         passes=("rgb", "depth", "mask", "parts"), supersample=float(r["supersample"]))
     t_render = time.perf_counter()
     names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
+    kp_names, kp_world, kp_source = list(sample.keypoint_names), sample.keypoints_world.copy(), sample.keypoint_source
     appearance = dict(sample.appearance)
 
     def write(out_dir: Path) -> float:
@@ -78,6 +79,7 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps)},
             extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},
+            keypoint_names=kp_names, keypoints_world=kp_world, keypoint_source=kp_source,
         )
         ray = None
         if r["depth_ray_distance"]:

@@ -18,13 +18,16 @@ Conventions of the export (all pixel values refer to the dataset's images, whose
 * **Visibility.** Label visibility 0 (outside the image) -> COCO v = 0, written as
   ``[0, 0, 0]`` as COCO does for unlabelled keypoints; 1 (inside, occluded) -> v = 1;
   2 (visible) -> v = 2. ``num_keypoints`` counts v > 0.
-* **coco17 joint set.** COCO's 17 keypoints from the canonical joints: shoulders, elbows,
-  wrists, hips, knees and ankles map one-to-one (``l_*`` = the person's left = COCO ``left_*``).
-  The canonical skeleton has no face landmarks, so **nose, eyes and ears are always emitted
-  as [0, 0, 0] (v = 0, not labelled)** rather than approximated from the head joint (the head
-  joint is the centre of the head, several centimetres behind the nose, and its left/right
-  eye positions depend on a face orientation the labels do not carry). COCO evaluation
-  ignores v = 0 keypoints, so these do not distort OKS.
+* **coco17 joint set.** COCO's 17 keypoints: shoulders, elbows, wrists, hips, knees and
+  ankles from the canonical joints, one-to-one (``l_*`` = the person's left = COCO ``left_*``);
+  **nose, eyes and ears from the label's face keypoints** (``keypoint_names`` /
+  ``keypoints_2d`` / ``keypoint_visibility``, label_version 2: points on the body's mesh with
+  visibility from the render, docs/labels.md), with the same v mapping. A label without them
+  (datasets written before label_version 2, or a body whose rig defines no face landmarks,
+  ``keypoint_source = "none"``) gets **[0, 0, 0] (v = 0, not labelled)** for those, never an
+  approximation from the head joint (the head joint is the centre of the head, several
+  centimetres behind the nose). COCO evaluation ignores v = 0 keypoints, so these do not
+  distort OKS.
 * **canonical joint set.** All canonical joints (``datagen.mocap.canonical_joints()``), the
   skeleton from ``canonical_parents()``.
 * Images whose annotation would have no labelled keypoint and an empty mask (the person is
@@ -59,7 +62,8 @@ COCO17_SKELETON: tuple[tuple[int, int], ...] = (
     (16, 14), (14, 12), (17, 15), (15, 13), (12, 13), (6, 12), (7, 13), (6, 7), (6, 8), (7, 9),
     (8, 10), (9, 11), (2, 3), (1, 2), (1, 3), (2, 4), (3, 5), (4, 6), (5, 7),
 )
-#: Canonical joint of each COCO keypoint; None = no canonical counterpart (emitted as v = 0).
+#: Canonical joint of each COCO keypoint; None = no canonical counterpart: a face keypoint, read from the
+#: label's ``keypoint_names`` under the COCO name (v = 0 when the label has none).
 COCO17_FROM_CANONICAL: dict[str, str | None] = {
     "nose": None, "left_eye": None, "right_eye": None, "left_ear": None, "right_ear": None,
     "left_shoulder": "l_shoulder", "right_shoulder": "r_shoulder",
@@ -98,19 +102,27 @@ def rle_encode(mask: np.ndarray) -> dict[str, Any]:
     return {"counts": [int(c) for c in counts], "size": [int(mask.shape[0]), int(mask.shape[1])]}
 
 
-def label_keypoints(label: dict[str, Any], sources: Sequence[str | None], path: Path | str = "label") -> list[float]:
-    """Flat COCO ``keypoints`` [x, y, v, ...] of one label (see the module docstring for the conventions)."""
+def label_keypoints(label: dict[str, Any], sources: Sequence[str | None], path: Path | str = "label",
+                    names: Sequence[str] | None = None) -> list[float]:
+    """Flat COCO ``keypoints`` [x, y, v, ...] of one label (see the module docstring for the conventions).
+
+    ``sources[k]``: the canonical joint of keypoint k, or None: the label's face keypoint ``names[k]``
+    (``keypoint_names``), [0, 0, 0] when the label has none of that name (or ``names`` is None).
+    """
     idx = {n: i for i, n in enumerate(label["joint_names"])}
-    uv = label["joints_2d"]
-    vis = label["visibility"]
+    face = {n: i for i, n in enumerate(label.get("keypoint_names") or [])}
     out: list[float] = []
-    for src in sources:
+    for k, src in enumerate(sources):
         if src is None:
-            out += [0, 0, 0]
-            continue
-        if src not in idx:
+            name = names[k] if names is not None else None
+            if name not in face:
+                out += [0, 0, 0]
+                continue
+            j, uv, vis = face[name], label["keypoints_2d"], label["keypoint_visibility"]
+        elif src not in idx:
             raise DatasetError(f"has no joint {src!r} needed for the COCO export", path, "joint_names")
-        j = idx[src]
+        else:
+            j, uv, vis = idx[src], label["joints_2d"], label["visibility"]
         v = int(vis[j])
         if v == 0:
             out += [0, 0, 0]
@@ -132,7 +144,7 @@ def build_coco(out_dir: str | Path, joint_set: str = "coco17", segmentation: boo
         images.append({"id": image_id, "file_name": label["image"], "width": label["width"],
                        "height": label["height"], "posesynth_id": label["id"], "camera": label["camera"]})
         lpath = out / "labels" / f"{label['id']}.json"
-        keypoints = label_keypoints(label, sources, lpath)
+        keypoints = label_keypoints(label, sources, lpath, names)
         num = sum(1 for v in keypoints[2::3] if v > 0)
         person = read_mask(relative_to_root(out, label["mask"])) > 0
         area = int(person.sum())

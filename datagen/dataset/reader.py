@@ -107,6 +107,8 @@ def validate_label(label: Any, path: str | Path) -> dict[str, Any]:
     _number_list(label, "visibility", None, n, path)
     if not set(label["visibility"]) <= {0, 1, 2}:
         raise DatasetError(f"values must be 0, 1 or 2, got {sorted(set(label['visibility']))}", path, "visibility")
+    if "keypoint_names" in label:  # face keypoints (label_version >= 2); older labels have none
+        _validate_keypoints(label, path)
     for key in ("width", "height"):
         v = label[key]
         if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
@@ -116,6 +118,24 @@ def validate_label(label: Any, path: str | Path) -> dict[str, Any]:
         if not isinstance(v, str) or not v or Path(v).is_absolute() or ".." in Path(v).parts:
             raise DatasetError(f"is {v!r}, expected a path relative to the dataset folder", path, key)
     return label
+
+
+def _validate_keypoints(label: Mapping[str, Any], path: Path) -> None:
+    """Check the optional face-keypoint fields (``keypoint_names`` and its per-keypoint arrays)."""
+    names = label["keypoint_names"]
+    if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
+        raise DatasetError("must be a list of strings", path, "keypoint_names")
+    for key, width in (("keypoints_2d", 2), ("keypoints_3d_cam", 3), ("keypoints_3d_world", 3),
+                       ("keypoint_visibility", None)):
+        if key not in label:
+            raise DatasetError("missing (the label has keypoint_names)", path, key)
+        if names:
+            _number_list(label, key, width, len(names), path)
+        elif label[key] != []:
+            raise DatasetError("must be empty when keypoint_names is", path, key)
+    if not set(label["keypoint_visibility"]) <= {0, 1, 2}:
+        raise DatasetError(f"values must be 0, 1 or 2, got {sorted(set(label['keypoint_visibility']))}", path,
+                           "keypoint_visibility")
 
 
 def read_label(path: str | Path) -> dict[str, Any]:

@@ -22,12 +22,12 @@ Conventions of the export (all pixel values refer to the dataset's images, whose
   ankles from the canonical joints, one-to-one (``l_*`` = the person's left = COCO ``left_*``);
   **nose, eyes and ears from the label's face keypoints** (``keypoint_names`` /
   ``keypoints_2d`` / ``keypoint_visibility``, label_version 2: points on the body's mesh with
-  visibility from the render, docs/labels.md), with the same v mapping. A label without them
-  (datasets written before label_version 2, or a body whose rig defines no face landmarks,
-  ``keypoint_source = "none"``) gets **[0, 0, 0] (v = 0, not labelled)** for those, never an
-  approximation from the head joint (the head joint is the centre of the head, several
-  centimetres behind the nose). COCO evaluation ignores v = 0 keypoints, so these do not
-  distort OKS.
+  visibility from the render, docs/dataset.md "Face keypoints"), with the same v mapping. A
+  label without them (datasets written before label_version 2, or a body whose rig defines no
+  face landmarks, ``keypoint_source = "none"``) gets **[0, 0, 0] (v = 0, not labelled)** for
+  those, never an approximation from the head joint (the head joint is the centre of the head,
+  several centimetres behind the nose). COCO evaluation ignores v = 0 keypoints, so these do
+  not distort OKS.
 * **canonical joint set.** All canonical joints (``datagen.mocap.canonical_joints()``), the
   skeleton from ``canonical_parents()``.
 * Images whose annotation would have no labelled keypoint and an empty mask (the person is

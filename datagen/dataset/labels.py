@@ -11,8 +11,9 @@ camera frame: x right, y down, z forward), ``joints_3d_world`` (metres, Blender 
 OpenCV camera z of the surface, metres, 0 where there is no surface), ``mask_definition``,
 ``bbox`` (x, y, w, h pixels of the person mask) and ``label_version``.
 
-Face keypoints (label_version 2; docs/labels.md): ``keypoint_names`` (a subset of COCO's ``nose,
-left_eye, right_eye, left_ear, right_ear`` in that order; empty when the body defines none),
+Face keypoints (label_version 2; docs/dataset.md "Face keypoints"): ``keypoint_names`` (a subset
+of COCO's ``nose, left_eye, right_eye, left_ear, right_ear`` in that order; empty when the body
+defines none),
 ``keypoints_2d`` (pixels, same convention as ``joints_2d``), ``keypoints_3d_cam`` (metres, OpenCV
 camera frame), ``keypoints_3d_world`` (metres, world), ``keypoint_visibility`` (0 outside the image,
 1 inside but occluded, 2 visible: the joints' codes, with the tighter test of

@@ -30,6 +30,7 @@ def derived(body: str) -> dict:
 
     if body == "makehuman":
         return landmarks_to_json(ld.derive_makehuman())
+    import bpy  # noqa: F401  (first: the wheel puts Blender's own modules on the path)
     import numpy as np
 
     from datagen.blender import bodies
@@ -62,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
                 status = 1
         else:
             print(f"// {body} ({bone_maps[body]}.json)")
-            print(json.dumps({"landmarks": got}, indent=2))
+            lines = [f"    {json.dumps(k)}: {json.dumps(v)}" for k, v in got.items()]
+            print('  "landmarks": {\n' + ",\n".join(lines) + "\n  },")
     return status
 
 

@@ -5,7 +5,8 @@
 Each tile shows one sample: the image (scaled to the tile, aspect kept), the labelled 2D joints
 coloured by visibility (2 visible: filled green; 1 occluded: hollow orange; 0 outside the
 image: not drawn), the bones between joints that are both drawn (canonical parents, matched by
-joint name), the outline of the person mask (white) and, under the image, a caption: sample id,
+joint name), the face keypoints (nose, eyes, ears; label_version 2) as smaller dots with the same
+colours and no bones, the outline of the person mask (white) and, under the image, a caption: sample id,
 camera model and rig; k1/k2 for a fisheye (f and the horizontal field of view for a pinhole);
 clip and frame. Samples are spread evenly over the dataset's ids.
 
@@ -87,6 +88,12 @@ def draw_tile(label: dict[str, Any], rgb: np.ndarray, mask: np.ndarray | None, t
     draw_skeleton(img, uv, vis > 0, names, parents_by_name(names, canonical_joints(), canonical_parents()),
                   colour=_BONE_BGR, thickness=1, radius=max(2.0, tile_w / 90),
                   joint_colours=[_VISIBLE_BGR if v == 2 else _OCCLUDED_BGR for v in vis], hollow=vis == 1)
+    face = list(label.get("keypoint_names") or [])
+    if face:
+        fvis = np.asarray(label["keypoint_visibility"])
+        fuv = (np.asarray(label["keypoints_2d"], dtype=np.float64) + 0.5) * s - 0.5
+        draw_skeleton(img, fuv, fvis > 0, face, [-1] * len(face), radius=max(1.2, tile_w / 160),
+                      joint_colours=[_VISIBLE_BGR if v == 2 else _OCCLUDED_BGR for v in fvis], hollow=fvis == 1)
     tile[y0:y0 + h, x0:x0 + w] = img
     scale = _font_scale(tile_w)
     (_, th), base = cv2.getTextSize("Ag", _FONT, scale, 1)

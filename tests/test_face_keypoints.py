@@ -24,6 +24,7 @@ from datagen.bodies.landmarks import (
     landmark_points,
     landmarks_to_json,
     load_landmarks,
+    same_landmarks,
 )
 from datagen.dataset.labels import OCCLUDED, OUTSIDE, SURFACE_DEPTH_TOLERANCE_M, VISIBLE, surface_visibility
 
@@ -181,6 +182,7 @@ def test_coco_exports_face_keypoints_and_evaluates_to_one(tmp_path: Path) -> Non
     from datagen.core.cameras import from_dict
     from datagen.dataset import coco
     from datagen.dataset.labels import keypoint_fields
+    from datagen.dataset.layout import DatasetError
     from datagen.dataset.reader import read_depth, read_label, read_mask, verify_dataset
     from tests.fixtures_dataset import make_synthetic_dataset
 
@@ -217,6 +219,22 @@ def test_coco_exports_face_keypoints_and_evaluates_to_one(tmp_path: Path) -> Non
     ev.accumulate()
     ev.summarize()
     assert ev.stats[0] == pytest.approx(1.0)                    # OKS of the annotations with themselves
+    # a label written before label_version 2 (no face fields) still reads and exports with v = 0
+    first = sorted((out / "labels").glob("*.json"))[0]
+    lab = json.loads(first.read_text())
+    for key in ("keypoint_names", "keypoints_2d", "keypoints_3d_cam", "keypoints_3d_world", "keypoint_visibility",
+                "keypoint_source", "keypoint_definition"):
+        del lab[key]
+    lab["label_version"] = 1
+    first.write_text(json.dumps(lab))
+    assert read_label(first)["label_version"] == 1 and verify_dataset(out) == []
+    ann = next(a for a in coco.build_coco(out)["annotations"] if a["image_id"] == int(lab["id"]))
+    assert ann["keypoints"][:15] == [0] * 15
+    bad = dict(lab, keypoint_names=["nose"], keypoints_2d=[], keypoints_3d_cam=[], keypoints_3d_world=[],
+               keypoint_visibility=[])
+    first.write_text(json.dumps(bad))
+    with pytest.raises(DatasetError, match="keypoints_2d"):
+        read_label(first)
 
 
 # =========================================================================== in Blender
@@ -238,7 +256,7 @@ def test_quaternius_landmarks_are_derived_and_follow_the_head() -> None:
     co = np.array([v.co for v in mesh.vertices], dtype=np.float64)
     faces = [tuple(p.vertices) for p in mesh.polygons]
     derived = derive_quaternius(co, faces, [p.material_index for p in mesh.polygons])
-    assert landmarks_to_json(derived) == landmarks_to_json(bm.landmarks)    # same ids on this Blender
+    assert same_landmarks(derived, bm.landmarks)    # same ids on this Blender
     names, rest, source = face_keypoints(arm, bodies.body_meshes(arm), bm)
     assert names == list(FACE_KEYPOINTS) and source == "bone_map"
     g = face_geometry(dict(zip(names, rest, strict=True)), np.array(arm.data.bones["Head"].head_local))

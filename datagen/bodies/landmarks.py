@@ -128,6 +128,14 @@ def landmarks_to_json(landmarks: Mapping[str, Landmark]) -> dict[str, Any]:
     return {n: lm.to_json() for n, lm in landmarks.items()}
 
 
+def same_landmarks(a: Mapping[str, Landmark], b: Mapping[str, Landmark], weight_tol: float = 1e-4) -> bool:
+    """Whether two definitions name the same landmarks, meshes and vertex ids, with weights within ``weight_tol``
+    (a derivation's barycentric weights differ in the last digits between Blender versions)."""
+    return list(a) == list(b) and all(
+        a[n].mesh == b[n].mesh and a[n].vertices == b[n].vertices
+        and np.allclose(a[n].weights, b[n].weights, rtol=0, atol=weight_tol) for n in a)
+
+
 def check_vertex_ids(landmarks: Mapping[str, Landmark], sizes: Mapping[str | None, int], where: str) -> None:
     """Raise :class:`LandmarkError` (naming ``where``) unless every landmark's mesh exists and its ids are in range.
 

@@ -332,6 +332,9 @@ def test_rendered_face_keypoints_front_back_fisheye_and_coco(tmp_path: Path) -> 
             assert lab["label_version"] == 2 and lab["keypoint_names"] == list(FACE_KEYPOINTS)
             assert lab["keypoint_source"] == ("body" if lab["body"]["kind"] == "mannequin" else "bone_map")
             _projection_oracle(lab)
+            uv = np.asarray(lab["keypoints_2d"])
+            inside = (uv > -0.5).all(axis=1) & (uv[:, 0] < lab["width"] - 0.5) & (uv[:, 1] < lab["height"] - 0.5)
+            assert ((np.asarray(lab["keypoint_visibility"]) == 0) == ~inside).all()
             depth, mask = read_depth(out / lab["depth"]), read_mask(out / lab["mask"]) > 0
             for (u, v), P, vis in zip(lab["keypoints_2d"], lab["keypoints_3d_cam"], lab["keypoint_visibility"],
                                       strict=True):

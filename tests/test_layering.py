@@ -43,6 +43,8 @@ BLENDER_ALLOWED = (
     "blend_templates/*.py",  # build the shipped .blend templates inside Blender
     "tests/blender_scripts/*.py",  # run by tests through the Blender binary
     "scripts/screenshot_panel.py",  # renders the add-on panel inside Blender
+    "scripts/derive_face_landmarks.py",  # derives the Quaternius landmarks from the mesh Blender imports
+    "scripts/face_landmarks_sheet.py",  # renders docs/face_landmarks_closeups.png
     "benchmarks/*.py",  # benchmarks run inside Blender (bpy module)
 )
 

@@ -13,10 +13,9 @@ OpenCV camera z of the surface, metres, 0 where there is no surface), ``mask_def
 
 Face keypoints (label_version 2; docs/dataset.md "Face keypoints"): ``keypoint_names`` (a subset
 of COCO's ``nose, left_eye, right_eye, left_ear, right_ear`` in that order; empty when the body
-defines none),
-``keypoints_2d`` (pixels, same convention as ``joints_2d``), ``keypoints_3d_cam`` (metres, OpenCV
-camera frame), ``keypoints_3d_world`` (metres, world), ``keypoint_visibility`` (0 outside the image,
-1 inside but occluded, 2 visible: the joints' codes, with the tighter test of
+defines none), ``keypoints_2d`` (pixels, same convention as ``joints_2d``), ``keypoints_3d_cam``
+(metres, OpenCV camera frame), ``keypoints_3d_world`` (metres, world), ``keypoint_visibility`` (0
+outside the image, 1 inside but occluded, 2 visible: the joints' codes, with the tighter test of
 :func:`surface_visibility` since these points lie on the skin), ``keypoint_source`` (``"body"``,
 ``"bone_map"`` or ``"none"``: where the landmark definition came from) and
 ``keypoint_definition`` (text). They are points on the body's mesh (mesh vertices combined with

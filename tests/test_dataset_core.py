@@ -117,13 +117,14 @@ def test_visibility_from_depth_and_parts() -> None:
     depth[person] = 2.0
     parts = np.zeros((H, W), int)
     parts[person] = 3
-    uv = np.array([[4.0, 4.0], [4.0, 4.0], [4.0, 4.0], [20.0, 4.0], [0.0, 0.0]])
-    z = np.array([2.05, 2.5, 2.5, 2.0, 2.0])
-    inside = np.array([True, True, True, False, True])
-    vis = visibility(uv, z, inside, depth, person, parts, [[1], [1], [3], [1], [1]])
-    # near the surface -> visible; far behind another surface -> occluded unless it is the joint's own
-    # part; outside -> 0; background pixel -> occluded (not imaged on the person)
-    assert vis.tolist() == [VISIBLE, OCCLUDED, VISIBLE, OUTSIDE, OCCLUDED]
+    uv = np.array([[4.0, 4.0], [4.0, 4.0], [4.0, 4.0], [20.0, 4.0], [0.0, 0.0], [4.0, 4.0]])
+    z = np.array([2.05, 2.5, 2.2, 2.0, 2.0, 2.4])
+    inside = np.array([True, True, True, False, True, True])
+    vis = visibility(uv, z, inside, depth, person, parts, [[1], [1], [3], [1], [1], [3]])
+    # near the surface -> visible; 50 cm behind another surface -> occluded; 20 cm behind its own part ->
+    # visible (joints lie inside their part); outside -> 0; background pixel -> occluded (not imaged on
+    # the person); 40 cm behind its own part (hips under the belly from a head camera) -> occluded
+    assert vis.tolist() == [VISIBLE, OCCLUDED, VISIBLE, OUTSIDE, OCCLUDED, OCCLUDED]
 
 
 def test_make_label_is_consistent() -> None:

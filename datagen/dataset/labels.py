@@ -39,6 +39,11 @@ LABEL_VERSION = 2
 #: than the joint (metres): joints sit inside the body, about a limb radius behind the skin.
 VISIBILITY_DEPTH_TOLERANCE_M = 0.12
 
+#: A joint whose pixel shows one of its own parts still counts as occluded when that surface is more
+#: than this much nearer than the joint (metres): e.g. the hips seen from a head-mounted camera through
+#: the belly, 30-40 cm of body in front of them. Limbs and the trunk are thinner than this from any side.
+OWN_PART_MAX_DEPTH_M = 0.25
+
 OUTSIDE, OCCLUDED, VISIBLE = 0, 1, 2
 
 #: A surface point (a face keypoint, on the skin) counts as visible when the surface seen at its pixel is
@@ -79,9 +84,10 @@ def visibility(uv: np.ndarray, z: np.ndarray, inside: np.ndarray, depth: np.ndar
 
     A joint inside the image is visible when the pixel nearest to its projection shows the
     person and either shows one of the joint's own body parts (``parts`` image of part ids and
-    ``joint_parts[j]``, the parts adjacent to joint j) or a surface no more than ``tolerance``
-    metres in front of the joint (``depth`` holds camera z, 0 or inf where empty). Otherwise
-    something is in front of it, or (``imaged`` False) the lens does not image it: occluded.
+    ``joint_parts[j]``, the parts adjacent to joint j) no more than :data:`OWN_PART_MAX_DEPTH_M`
+    in front of the joint, or any surface no more than ``tolerance`` metres in front of it
+    (``depth`` holds camera z, 0 or inf where empty). Otherwise something is in front of it, or
+    (``imaged`` False) the lens does not image it: occluded.
     """
     H, W = depth.shape
     out = np.full(len(uv), OUTSIDE, dtype=np.int64)
@@ -95,7 +101,7 @@ def visibility(uv: np.ndarray, z: np.ndarray, inside: np.ndarray, depth: np.ndar
             continue  # the joint's pixel shows background: the body is not in front of the joint
         own = parts is not None and joint_parts is not None and int(parts[v, u]) in joint_parts[j]
         d = float(depth[v, u])
-        if own or (np.isfinite(d) and d >= z[j] - tolerance):
+        if np.isfinite(d) and d >= z[j] - (OWN_PART_MAX_DEPTH_M if own else tolerance):
             out[j] = VISIBLE
     return out
 

@@ -265,9 +265,11 @@ def test_clothes_in_blender_follow_every_pose() -> None:
     gi = body.vertex_groups[bc.HIDDEN_GROUP].index
     members = [v.index for v in body.data.vertices if any(g.group == gi for g in v.groups)]
     assert members == hidden.tolist() and len(hidden) > 4000
-    shown = len(_evaluated(body))
-    assert shown == len(body.data.vertices) - len(hidden)
     mask = body.modifiers[bc.MASK_MODIFIER]
+    assert mask.show_render and not mask.show_viewport  # renders only: evaluated meshes keep their vertex ids
+    assert len(_evaluated(body)) == len(body.data.vertices)
+    mask.show_viewport = True
+    assert len(_evaluated(body)) == len(body.data.vertices) - len(hidden)
     mask.show_viewport = False  # measure the whole skin below
     rest_body = _evaluated(body)
     rest = [_evaluated(g) for g in garments]
@@ -288,7 +290,6 @@ def test_clothes_in_blender_follow_every_pose() -> None:
         # (up to 7 cm), where the garment's weights (from the tights helper) and the nearest skin's differ
         q = np.percentile(change, [99, 100])
         assert q[0] < 0.01 and (change > 0.02).mean() < 0.01 and q[1] < 0.08, (g.name, q)
-    mask.show_viewport = True
     bodies.clear_pose(arm)  # a shape moves the garment with the base mesh (here: 1 dm forward = -0.1 m in y)
     before = np.array([v.co[:] for v in garments[0].data.vertices])
     bc.refit(garments[0], base() + np.array([0.0, 0.0, 1.0]), ba.load_makehuman().translation)
@@ -401,6 +402,18 @@ def test_a_stage_dresses_samples_and_the_mask_and_parts_cover_the_clothes(tmp_pa
     assert on_clothes.sum() > 0.3 * out["mask"].sum() > 100  # the outfit covers much of the person
     assert out["mask"][on_clothes].all() and (out["part_index"][on_clothes] > 0).all()
     assert len(np.unique(out["part_index"][on_clothes])) >= 5  # sleeves, legs, torso ... keep their parts
+    assert len(sample.keypoint_names) == 5 and np.isfinite(sample.keypoints_world).all()  # face keypoints too
+    # the covered skin is gone from the render: without the garments the body shows holes, fewer pixels
+    skin_pixels = []
+    for masked in (True, False):
+        for m in sample.meshes:
+            m.hide_render = CLOTHES_PROP in m
+            if MASK_MODIFIER in m.modifiers:
+                m.modifiers[MASK_MODIFIER].show_render = masked
+        bare = render_camera(sample.scene, camera_pose(plan, sample), model, camera=stage.camera("pinhole"),
+                             persons=sample.meshes, passes=("mask",))
+        skin_pixels.append(int(bare["mask"].sum()))
+    assert skin_pixels[0] < 0.7 * skin_pixels[1], skin_pixels
 
 
 @pytest.mark.bpy

@@ -15,7 +15,9 @@ Covered skin (:func:`hide_covered_skin`): the items' ``delete_verts`` (base-mesh
 to the body's vertices through ``MakeHumanBody.source_index``) go into the body mesh's vertex group
 :data:`HIDDEN_GROUP`, and an inverted Mask modifier removes them, and every face that uses one of
 them, from what is rendered (MakeHuman's rule), so skin never pokes through; the mesh data keeps
-its vertices.
+its vertices. The modifier acts in renders only (``show_viewport`` off): the viewport depsgraph,
+which Python's ``evaluated_get`` reads (the face landmarks index the posed body's vertices), keeps
+every vertex.
 """
 
 from __future__ import annotations
@@ -138,7 +140,7 @@ def clothes_material(item: Clothes) -> bpy.types.Material:
 
 
 def hide_covered_skin(body_obj: bpy.types.Object, items: Sequence[Clothes], source_index: np.ndarray) -> int:
-    """Hide the body vertices the ``items`` cover (and the faces using them) from the render; returns how many.
+    """Hide the body vertices the ``items`` cover (and the faces using them) from renders; returns how many.
 
     ``source_index`` maps the body mesh's vertices to ``base.obj`` (``MakeHumanBody.source_index``).
     Replaces an earlier hiding on the same mesh; with no items the Mask modifier is removed.
@@ -159,6 +161,8 @@ def hide_covered_skin(body_obj: bpy.types.Object, items: Sequence[Clothes], sour
     mod.mode = "VERTEX_GROUP"
     mod.vertex_group = HIDDEN_GROUP
     mod.invert_vertex_group = True
+    mod.show_viewport = False  # renders only: evaluated meshes keep their vertex ids (module docstring)
+    mod.show_render = True
     return len(hidden)
 
 

@@ -21,6 +21,7 @@ from datagen import mocap
 from datagen.blender import clothes as blender_clothes
 from datagen.blender import compat
 from datagen.blender.clothes import texture_material
+from datagen.blender.landmarks import face_keypoints
 from datagen.blender.render_passes import face_majority, split_materials_by_part
 from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, body_bone_map, derived_joint_names, load_bone_map
@@ -37,7 +38,8 @@ RETARGET_WINDOW_S = 1.0
 
 @dataclass
 class SampleScene:
-    """The built scene of a sample."""
+    """The built scene of a sample (``joints_world``: canonical joints, ``keypoints_world``: the face keypoints
+    ``keypoint_names`` of :func:`datagen.blender.landmarks.face_keypoints`; world metres, posed)."""
 
     scene: bpy.types.Scene
     armature: bpy.types.Object
@@ -50,6 +52,9 @@ class SampleScene:
     appearance: dict[str, Any]
     #: canonical joints derived for this body (datagen.bodies.derived_joints), canonical order
     derived_joints: list[str] = field(default_factory=list)
+    keypoint_names: list[str] = field(default_factory=list)
+    keypoints_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    keypoint_source: str = "none"
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -467,11 +472,13 @@ class SampleStage:
         frame = int(plan["frame"]) - start
         pose_frame(arm, result, frame)
         names, joints = posed_joints(arm, result)
+        skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]  # the landmarks are on the body's mesh
+        kp_names, kp_world, kp_source = face_keypoints(arm, skin, bone_map)
         self.set_world(plan["background"])
         self.set_floor(plan["background"])
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
         return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
-                           derived_joint_names(arm))
+                           derived_joint_names(arm), kp_names, kp_world, kp_source)
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

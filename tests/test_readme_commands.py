@@ -183,6 +183,9 @@ TABLE = [
     Cmd(".venv/bin/python -m datagen.retarget report ", check=_printed("PASS")),
     Cmd(".venv/bin/python -m datagen.retarget sheet ", add=["--frames", "1"],
         check=lambda r: _png(r, "out/retarget_sheet.png")),
+    # bodies
+    Cmd(".venv/bin/python scripts/bodies_sheet.py", set={"--n": "2"},
+        check=lambda r: (_png(r, "out/bodies_tpose.png"), _png(r, "out/bodies_motion.png"))),
 ]
 
 

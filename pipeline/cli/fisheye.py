@@ -169,26 +169,83 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``estimate``."""
+    from pipeline.cli.video_args import IMAGE_HELP, add_video_arguments
+
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="a full-model checkpoint (default: the shipped model, "
                         "pipeline.common.models.default_checkpoint('fisheye'))")
-    p.add_argument("--image", required=True, type=input_file,
-                   help="input image (PNG/JPEG; a relative path not found here is looked up in the data directory)")
-    p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
+    p.add_argument("--image", required=True, type=input_file, help=IMAGE_HELP)
+    p.add_argument("--out", required=True, type=Path,
+                   help="estimate JSON to write (a folder for a folder or glob; the sequence JSON for a video)")
     p.add_argument("--camera", type=Path, help="known camera of the image (a datagen.cameras spec JSON) to report "
                                                  "instead of the predicted one")
+    p.add_argument("--one-lens", action="store_true",
+                   help="videos: every frame's camera is the clip's lens (the median of the per-frame predictions; "
+                        "each frame keeps its own prediction in predicted_camera)")
     p.add_argument("--device", default="cpu")
+    add_video_arguments(p, batch_size=16)
+
+
+def _clip_camera(given: dict[str, Any] | None, one_lens: bool) -> Any:
+    """The sequence camera of estimator B: the given one, else the median of the per-frame predictions."""
+    from pipeline.fisheye.estimate import median_lens
+
+    def clip_camera(records: list[dict[str, Any]]) -> tuple[dict[str, Any], str]:
+        if given is not None:
+            return given, "given (--camera)"
+        ok = [r for r in records if r["status"] == "ok"] or records
+        lens = median_lens([r["predicted_camera"] for r in ok])
+        if one_lens:
+            for r in records:
+                r["camera"] = lens
+        return lens, f"median of {len(ok)} per-frame predictions" + (" (every frame's camera)" if one_lens else "")
+    return clip_camera
+
+
+def _run_many(args: argparse.Namespace, inputs: Any, camera: dict[str, Any] | None) -> int:
+    """``estimate`` on a folder, glob or video: the model loaded once, frames in batches."""
+    from pipeline.cli.video_args import report_images, report_sequence, sequence_options
+    from pipeline.common.video import run_images, run_sequence
+    from pipeline.fisheye.estimate import confidence_threshold, estimate_images
+
+    opts = sequence_options(args)
+    checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
+    model, data = load_model(checkpoint, kind="full", map_location=args.device)
+    threshold = confidence_threshold(data.meta)
+
+    def batch(rgbs: list[Any], names: list[str | None]) -> list[Any]:
+        if camera is None:
+            return estimate_images(model, rgbs, names, None, threshold)
+        size = (camera.get("width"), camera.get("height"))
+        fits = [(r.shape[1], r.shape[0]) == size for r in rgbs]
+        done = iter(estimate_images(model, [r for r, f in zip(rgbs, fits, strict=True) if f],
+                                    [n for n, f in zip(names, fits, strict=True) if f], camera, threshold))
+        return [next(done) if f else f"the image is {r.shape[1]}x{r.shape[0]}, --camera {size[0]}x{size[1]}"
+                for r, f in zip(rgbs, fits, strict=True)]
+
+    if inputs.kind == "images":
+        written, skipped, errors = run_images(inputs, args.out, batch, batch_size=opts.batch_size,
+                                              progress=opts.progress, desc="fisheye")
+        return report_images(written, skipped, errors, args.out)
+    seq = run_sequence(inputs, args.out, batch, estimator="fisheye", clip_camera=_clip_camera(camera, args.one_lens),
+                       run_key={"checkpoint": str(Path(checkpoint).resolve()), "camera": camera,
+                                "one_lens": bool(args.one_lens), "fps": args.fps}, options=opts)
+    return report_sequence(seq, args.out)
 
 
 def run_estimate(args: argparse.Namespace) -> int:
-    """``estimate``: one image -> estimate file (DESIGN.md)."""
+    """``estimate``: one image -> estimate file (DESIGN.md); a folder / glob -> one each; a video -> a sequence file."""
     from datagen.dataset.estimate_file import write_estimate
     from datagen.dataset.layout import DatasetError
     from datagen.dataset.reader import read_image
+    from pipeline.common.video import resolve_inputs
     from pipeline.fisheye.estimate import confidence_threshold, estimate_image
 
     try:
         camera = json.loads(args.camera.read_text()) if args.camera is not None else None
+        inputs = resolve_inputs(args.image)
+        if inputs.kind != "image":
+            return _run_many(args, inputs, camera)
         checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
         model, data = load_model(checkpoint, kind="full", map_location=args.device)
         est = estimate_image(model, read_image(args.image), image=str(args.image.resolve()), camera=camera,

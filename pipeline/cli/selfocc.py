@@ -284,9 +284,11 @@ def _model_summary(ckpt: Path, test_noise_px: float = 0.0) -> str:
 
 def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``estimate``."""
-    p.add_argument("--image", required=True, type=input_file,
-                   help="input image (PNG/JPEG; a relative path not found here is looked up in the data directory)")
-    p.add_argument("--out", required=True, type=Path, help="estimate JSON to write")
+    from pipeline.cli.video_args import IMAGE_HELP, add_video_arguments
+
+    p.add_argument("--image", required=True, type=input_file, help=IMAGE_HELP)
+    p.add_argument("--out", required=True, type=Path,
+                   help="estimate JSON to write (a folder for a folder or glob; the sequence JSON for a video)")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"model folder (default {default_checkpoint('selfocc')})")
     p.add_argument("--camera", type=Path, default=None,
@@ -300,60 +302,152 @@ def add_estimate_arguments(p: argparse.ArgumentParser) -> None:
                    help="use these 2D joints instead of a front end: JSON with 'joints_2d' (15 x 2 pixels, "
                         "HumanEva-15 order or named by 'joint_names'; null = missing) and optional 'scores'")
     p.add_argument("--device", default="cpu", help="accepted for the add-on's command line; A runs on CPU")
+    add_video_arguments(p, batch_size=16)
+    p.add_argument("--workers", type=int, default=2,
+                   help="folders and videos: processes that run the 3D stage while the front end detects the next "
+                        "frames (default %(default)s; 1 = all in this process)")
 
 
-def run_estimate(args: argparse.Namespace) -> int:
-    """``estimate``: one image -> 2D joints (front end or ``--joints-2d``) -> 3D stage -> estimate file."""
-    from datagen.dataset.estimate_file import EstimateFileError, write_estimate
-    from datagen.dataset.layout import DatasetError
-    from datagen.dataset.reader import read_image
+class _Estimator:
+    """Estimator A loaded once: the 3D stage and (for the part front ends) the detector; one image at a time."""
 
-    ckpt = checkpoint_or_default("selfocc", args.checkpoint, must_exist=False)
-    try:
-        if not Path(args.image).is_file():
-            raise CliError(f"--image {args.image}: file not found")
-        rgb = read_image(args.image)
-        H, W = rgb.shape[:2]
-        model = load_stage3d(ckpt)
-        if model.n_joints_ != NUM_JOINTS:
-            raise ModelFileError(f"has {model.n_joints_} joints, the front ends give {NUM_JOINTS}",
+    def __init__(self, args: argparse.Namespace, ckpt: Path) -> None:
+        self.args, self.ckpt = args, ckpt
+        self.model = load_stage3d(ckpt)
+        if self.model.n_joints_ != NUM_JOINTS:
+            raise ModelFileError(f"has {self.model.n_joints_} joints, the front ends give {NUM_JOINTS}",
                                  model_files(ckpt)[1], "joint_names")
-        if args.camera is not None:
-            camera, assumed = _read_camera(Path(args.camera), W, H), False
-        else:
-            camera, assumed = default_camera(W, H), True
         box = tuple(args.box) if args.box is not None else None
         if box is not None and not (box[2] > box[0] and box[3] > box[1]):
             raise CliError(f"--box {' '.join(map(str, box))}: needs X1 > X0 and Y1 > Y0")
+        self.box = box
+        self.det_model = self.pic = None
+        if args.joints_2d is None and args.front_end != "mediapipe":
+            from pipeline.selfocc.front_end import detect as frontend
+
+            self.det_model, self.pic = frontend.load_front_end(ckpt)
+        self.cameras: dict[tuple[int, int], tuple[dict[str, Any], bool]] = {}
+        self.lifter: Any = None
+
+    def start_workers(self, workers: int) -> None:
+        """Lift in ``workers`` processes (:class:`pipeline.selfocc.estimate.LiftPool`); call before detecting."""
+        from pipeline.selfocc.estimate import LiftPool
+
+        if workers > 1:
+            self.lifter = LiftPool(self.model, workers)
+
+    def close(self) -> None:
+        """Stop the worker processes."""
+        if self.lifter is not None:
+            self.lifter.close()
+            self.lifter = None
+
+    def camera(self, W: int, H: int) -> tuple[dict[str, Any], bool]:
+        """(camera, assumed) of a W x H image: ``--camera`` or the default pinhole."""
+        if (W, H) not in self.cameras:
+            cam = self.args.camera
+            self.cameras[(W, H)] = (_read_camera(Path(cam), W, H), False) if cam is not None else (
+                default_camera(W, H), True)
+        return self.cameras[(W, H)]
+
+    def detect(self, rgb: np.ndarray, image: str | None, name: str) -> tuple[Any, ...]:
+        """2D joints of one (H, W, 3) RGB image: :func:`estimate_dict`'s arguments after the model;
+        CliError when no person is found."""
+        H, W = rgb.shape[:2]
+        camera, assumed = self.camera(W, H)
         t0 = time.perf_counter()
-        occluded, reasons = None, []
-        if args.joints_2d is not None:
-            pixels, scores = read_joints_2d(Path(args.joints_2d), model.joint_names_)
+        occluded, reasons, box = None, [], self.box
+        if self.args.joints_2d is not None:
+            pixels, scores = read_joints_2d(Path(self.args.joints_2d), self.model.joint_names_)
             front_end = "joints-2d-file"
         else:
             from pipeline.selfocc.front_end import detect as frontend
 
-            front_end = args.front_end
-            det_model = pic = None
-            if front_end != "mediapipe":
-                det_model, pic = frontend.load_front_end(ckpt)
+            front_end = self.args.front_end
             try:
-                det = frontend.detect_2d(rgb, front_end, box=box, detector=det_model, pictorial=pic)
+                det = frontend.detect_2d(rgb, front_end, box=box, detector=self.det_model, pictorial=self.pic)
             except ImportError as exc:
                 raise CliError(f"front end {front_end!r} is not available: {exc}") from None
             if det is None:
-                raise CliError(f"no person found in {args.image} by front end {front_end!r}")
-            pixels, scores, occluded = det.joints_2d, det.scores, det.occluded
-            box = det.box
+                raise CliError(f"no person found in {name} by front end {front_end!r}")
+            pixels, scores, occluded, box = det.joints_2d, det.scores, det.occluded, det.box
             if det.low_confidence:
                 reasons.append(det.reason or "the front end flagged the detection")
             if not np.all(np.isfinite(pixels)):
                 found = int(np.isfinite(pixels).all(axis=1).sum())
-                raise CliError(f"no person found in {args.image}: front end {front_end!r} placed {found} of "
+                raise CliError(f"no person found in {name}: front end {front_end!r} placed {found} of "
                                f"{NUM_JOINTS} joints" + (f" ({det.reason})" if det.reason else ""))
-        t1 = time.perf_counter()
-        est = estimate_dict(model, (H, W), pixels, scores, camera, assumed, front_end,
-                            str(Path(args.image).resolve()), occluded, reasons, box, t1 - t0)
+        return ((H, W), pixels, scores, camera, assumed, front_end, image, occluded, reasons, box,
+                time.perf_counter() - t0)
+
+    def __call__(self, rgb: np.ndarray, image: str | None, name: str) -> dict[str, Any]:
+        """The estimate dict of one (H, W, 3) RGB image; CliError when no person is found."""
+        return estimate_dict(self.model, *self.detect(rgb, image, name))
+
+    def batch(self, rgbs: list[np.ndarray], names: list[str | None]) -> list[Any]:
+        """Per image an estimate dict, or the reason (str) why there is none (no person, a camera that does not
+        fit); with a :attr:`lifter` pool, each frame's 3D lifting overlaps the next frame's detection."""
+        out: list[Any] = []
+        for rgb, image in zip(rgbs, names, strict=True):
+            try:
+                job = self.detect(rgb, image, image or "this frame")
+            except CliError as exc:
+                out.append(str(exc))
+                continue
+            out.append(self.lifter.submit(job) if self.lifter is not None else estimate_dict(self.model, *job))
+        return [r.get() if hasattr(r, "get") and not isinstance(r, dict) else r for r in out]
+
+
+def _run_many(args: argparse.Namespace, inputs: Any, ckpt: Path) -> int:
+    """``estimate`` on a folder, glob or video: models loaded once, then frame by frame (3D in worker processes)."""
+    from pipeline.cli.video_args import sequence_options
+
+    opts = sequence_options(args)
+    est = _Estimator(args, ckpt)
+    est.start_workers(int(args.workers))
+    try:
+        return _run_many_with(args, inputs, ckpt, est, opts)
+    finally:
+        est.close()
+
+
+def _run_many_with(args: argparse.Namespace, inputs: Any, ckpt: Path, est: _Estimator, opts: Any) -> int:
+    from pipeline.cli.video_args import report_images, report_sequence
+    from pipeline.common.video import run_images, run_sequence
+
+    if inputs.kind == "images":
+        written, skipped, errors = run_images(inputs, args.out, est.batch, batch_size=opts.batch_size,
+                                              progress=opts.progress, desc="selfocc")
+        return report_images(written, skipped, errors, args.out)
+
+    def clip_camera(records: list[dict[str, Any]]) -> tuple[dict[str, Any], str]:
+        cam = records[0]["camera"]
+        return cam, "given (--camera)" if args.camera is not None else "assumed pinhole (camera_assumed)"
+
+    key = {"checkpoint": str(Path(ckpt).resolve()), "front_end": args.front_end, "box": args.box,
+           "camera": str(args.camera) if args.camera else None, "fps": args.fps,
+           "joints_2d": str(args.joints_2d) if args.joints_2d else None}
+    seq = run_sequence(inputs, args.out, est.batch, estimator="selfocc", clip_camera=clip_camera, run_key=key,
+                       options=opts, extra={"front_end": args.front_end if args.joints_2d is None else
+                                            "joints-2d-file"})
+    return report_sequence(seq, args.out)
+
+
+def run_estimate(args: argparse.Namespace) -> int:
+    """``estimate``: one image -> 2D joints (front end or ``--joints-2d``) -> 3D stage -> estimate file;
+    a folder / glob -> one estimate file each; a video -> a sequence file."""
+    from datagen.dataset.estimate_file import EstimateFileError, write_estimate
+    from datagen.dataset.layout import DatasetError
+    from datagen.dataset.reader import read_image
+    from pipeline.common.video import resolve_inputs
+
+    ckpt = checkpoint_or_default("selfocc", args.checkpoint, must_exist=False)
+    try:
+        inputs = resolve_inputs(args.image)
+        if inputs.kind != "image":
+            return _run_many(args, inputs, ckpt)
+        rgb = read_image(args.image)
+        est = _Estimator(args, ckpt)(rgb, str(Path(args.image).resolve()), str(args.image))
         write_estimate(args.out, est)
     except (CliError, ModelFileError, DatasetError, EstimateFileError, FileNotFoundError, ValueError,
             OSError) as exc:

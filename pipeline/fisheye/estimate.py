@@ -21,6 +21,7 @@ the training recipe measures on its test renders and stores in the checkpoint JS
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -97,53 +98,92 @@ def estimate_image(model: FisheyePoseNet, rgb: np.ndarray, image: str | None = N
     add-on's ``--camera``) when given; the 3D joints are the network's either way (paper B uses
     its calibration only in training).
     """
-    if not isinstance(model, FisheyePoseNet):
-        raise TypeError(f"estimate_image needs the full model (FisheyePoseNet), got {type(model).__name__}")
+    return estimate_images(model, [rgb], [image], camera, confidence_threshold)[0]
+
+
+def _check_rgb(rgb: np.ndarray, camera: dict[str, Any] | None) -> np.ndarray:
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
         raise ValueError(f"estimate_image: expected an (H, W, 3) RGB image, got shape {rgb.shape}")
     H, W = rgb.shape[:2]
-    if camera is not None:
-        camera = dict(camera)
-        if (camera.get("width"), camera.get("height")) != (W, H):
-            raise ValueError(f"estimate_image: the given camera is {camera.get('width')}x{camera.get('height')}, "
-                             f"the image {W}x{H}")
-    net_rgb, s, pad_x, pad_y = letterbox(rgb, model.config.image_size)
-    scale = 1.0 / 255.0 if net_rgb.dtype == np.uint8 else 1.0
-    x = torch.from_numpy(np.ascontiguousarray(net_rgb.transpose(2, 0, 1))).float().mul_(scale)[None]
+    if camera is not None and (camera.get("width"), camera.get("height")) != (W, H):
+        raise ValueError(f"estimate_image: the given camera is {camera.get('width')}x{camera.get('height')}, "
+                         f"the image {W}x{H}")
+    return rgb
+
+
+@torch.no_grad()
+def estimate_images(model: FisheyePoseNet, rgbs: Sequence[np.ndarray], images: Sequence[str | None] | None = None,
+                    camera: dict[str, Any] | None = None, confidence_threshold: float = 0.0) -> list[dict[str, Any]]:
+    """:func:`estimate_image` for a batch of images (any sizes: each is letterboxed on its own) in one
+    forward pass; returns one estimate dict per image, in order."""
+    if not isinstance(model, FisheyePoseNet):
+        raise TypeError(f"estimate_image needs the full model (FisheyePoseNet), got {type(model).__name__}")
+    if not len(rgbs):
+        return []
+    camera = dict(camera) if camera is not None else None
+    rgbs = [_check_rgb(r, camera) for r in rgbs]
+    images = list(images) if images is not None else [None] * len(rgbs)
+    boxed = [letterbox(r, model.config.image_size) for r in rgbs]
+    batch = np.stack([b[0] for b in boxed])
+    scale = 1.0 / 255.0 if batch.dtype == np.uint8 else 1.0
+    x = torch.from_numpy(np.ascontiguousarray(batch.transpose(0, 3, 1, 2))).float().mul_(scale)
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
     out = model(x.to(device))
     if was_training:
         model.train()
-    pad = torch.tensor([pad_x, pad_y], dtype=torch.float64)
-    uv = (out["joints_2d"][0].double().cpu() + 0.5) / s - 0.5 - pad
-    f, cx, cy, k1, k2 = out["calib"][0].double().cpu().tolist()
-    predicted = {"model": "kannala_brandt", "fx": f / s, "fy": f / s, "cx": (cx + 0.5) / s - 0.5 - pad_x,
-                 "cy": (cy + 0.5) / s - 0.5 - pad_y, "k": [k1, k2, 0.0, 0.0], "width": int(W), "height": int(H),
-                 "fov_deg": float(model.config.fov_deg)}
-    scores = out["confidence"][0].double().cpu()
-    mean_score = float(scores.mean())
-    low = bool(mean_score < confidence_threshold) or float(rgb.std()) < 1.0
-    reason = ""
-    if float(rgb.std()) < 1.0:
-        reason = "the image is blank (constant colour)"
-    elif low:
-        reason = (f"mean heatmap peak {mean_score:.3f} is below the model's threshold {confidence_threshold:.3f} "
-                  "(no person, or one the network was not trained for)")
-    return {
-        "estimator": "fisheye",
-        "image": image,
-        "joint_names": list(load_target(model.config.joint_set).joint_names),
-        "joints_2d": uv.tolist(),
-        "joints_3d_cam": out["joints_3d"][0].double().cpu().tolist(),
-        "camera": camera if camera is not None else predicted,
-        "scores": scores.tolist(),
-        "predicted_camera": predicted,
-        "low_confidence": low,
-        "reason": reason,
-    }
+    names = list(load_target(model.config.joint_set).joint_names)
+    uv_all = out["joints_2d"].double().cpu()
+    calib_all = out["calib"].double().cpu()
+    j3_all = out["joints_3d"].double().cpu()
+    conf_all = out["confidence"].double().cpu()
+    results = []
+    for i, (rgb, (_, s, pad_x, pad_y)) in enumerate(zip(rgbs, boxed, strict=True)):
+        H, W = rgb.shape[:2]
+        pad = torch.tensor([pad_x, pad_y], dtype=torch.float64)
+        uv = (uv_all[i] + 0.5) / s - 0.5 - pad
+        f, cx, cy, k1, k2 = calib_all[i].tolist()
+        predicted = {"model": "kannala_brandt", "fx": f / s, "fy": f / s, "cx": (cx + 0.5) / s - 0.5 - pad_x,
+                     "cy": (cy + 0.5) / s - 0.5 - pad_y, "k": [k1, k2, 0.0, 0.0], "width": int(W), "height": int(H),
+                     "fov_deg": float(model.config.fov_deg)}
+        scores = conf_all[i]
+        mean_score = float(scores.mean())
+        blank = float(rgb.std()) < 1.0
+        low = bool(mean_score < confidence_threshold) or blank
+        reason = ""
+        if blank:
+            reason = "the image is blank (constant colour)"
+        elif low:
+            reason = (f"mean heatmap peak {mean_score:.3f} is below the model's threshold "
+                      f"{confidence_threshold:.3f} (no person, or one the network was not trained for)")
+        results.append({
+            "estimator": "fisheye",
+            "image": images[i],
+            "joint_names": names,
+            "joints_2d": uv.tolist(),
+            "joints_3d_cam": j3_all[i].tolist(),
+            "camera": camera if camera is not None else predicted,
+            "scores": scores.tolist(),
+            "predicted_camera": predicted,
+            "low_confidence": low,
+            "reason": reason,
+        })
+    return results
 
 
-__all__ = ["confidence_threshold", "estimate_image", "letterbox", "sample_to_input"]
+def median_lens(cameras: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One lens for a clip: the per-parameter median (fx, fy, cx, cy, k) of per-frame predictions
+    (pixels; a real camera's calibration does not change over a clip). The median of valid
+    Kannala-Brandt lenses inside the network's bounded box is inside that box too."""
+    if not cameras:
+        raise ValueError("median_lens: no predicted lens")
+    out = dict(cameras[0])
+    for key in ("fx", "fy", "cx", "cy"):
+        out[key] = float(np.median([c[key] for c in cameras]))
+    out["k"] = np.median(np.array([c["k"] for c in cameras], dtype=np.float64), axis=0).tolist()
+    return out
+
+
+__all__ = ["confidence_threshold", "estimate_image", "estimate_images", "letterbox", "median_lens", "sample_to_input"]

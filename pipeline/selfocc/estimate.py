@@ -171,6 +171,63 @@ def estimate_dict(model: SelfOcc3D, rgb_shape: tuple[int, int], pixels: np.ndarr
     return out
 
 
+#: The 3D stage of the worker processes of :class:`LiftPool` (inherited through fork).
+_POOL_MODEL: SelfOcc3D | None = None
+
+
+def _lift_job(args: tuple[Any, ...]) -> dict[str, Any] | str:
+    """:func:`estimate_dict` in a worker process; the reason (str) instead of a CliError."""
+    assert _POOL_MODEL is not None
+    try:
+        return estimate_dict(_POOL_MODEL, *args)
+    except CliError as exc:
+        return str(exc)
+
+
+class LiftPool:
+    """The 3D stage (:func:`estimate_dict`, ~0.2 s a frame, almost all of it the TGP cascade) in ``workers``
+    forked processes, so that the lifting of one frame runs while the front end detects the next.
+
+    ``submit(args)`` takes :func:`estimate_dict`'s arguments after ``model``; its result's ``get()``
+    is the estimate dict or the reason (str) the frame could not be lifted. The workers are started
+    at construction (before MediaPipe starts its threads). ``workers <= 1`` lifts in this process.
+    """
+
+    def __init__(self, model: SelfOcc3D, workers: int) -> None:
+        global _POOL_MODEL
+        self.model = model
+        self.pool = None
+        if workers > 1:
+            import multiprocessing
+
+            _POOL_MODEL = model
+            self.pool = multiprocessing.get_context("fork").Pool(int(workers))
+
+    def submit(self, args: tuple[Any, ...]) -> Any:
+        """Lift one frame (asynchronously with workers); ``.get()`` gives the estimate dict or a reason."""
+        if self.pool is not None:
+            return self.pool.apply_async(_lift_job, (args,))
+
+        class _Done:
+            def __init__(self, value: Any) -> None:
+                self.value = value
+
+            def get(self) -> Any:
+                return self.value
+
+        try:
+            return _Done(estimate_dict(self.model, *args))
+        except CliError as exc:
+            return _Done(str(exc))
+
+    def close(self) -> None:
+        """Stop the workers."""
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+            self.pool = None
+
+
 __all__ = [
-    "DEFAULT_HFOV_DEG", "default_camera", "estimate_dict", "read_joints_2d"
+    "DEFAULT_HFOV_DEG", "LiftPool", "default_camera", "estimate_dict", "read_joints_2d"
 ]

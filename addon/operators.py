@@ -316,7 +316,8 @@ class EstimateImage(bpy.types.Operator):
 
 
 class ImportEstimate(bpy.types.Operator, ImportHelper):
-    """Import a PoseSynth estimate file as an armature under a camera that matches the image"""
+    """Import a PoseSynth estimate file as an armature under a camera that matches the image (a sequence
+    file: an animated armature, the video as the camera's background clip)"""
 
     bl_idname = "posesynth.import_estimate"
     bl_label = "Import PoseSynth estimate"
@@ -334,17 +335,13 @@ class ImportEstimate(bpy.types.Operator, ImportHelper):
     def execute(self, context: bpy.types.Context) -> set[str]:
         if not self.filepath:
             return _fail(self, "choose an estimate file (.json)")
-        body = None
         try:
-            from datagen.blender.estimate_import import import_estimate
+            from datagen.blender.sequence_import import import_file
 
-            arm = import_estimate(_path(self.filepath), context.scene, configure_render=self.configure_render,
-                                  background_image=self.background_image)
-            if self.onto_body:
-                from datagen.blender.estimate_retarget import retarget_estimate
-
-                body = retarget_estimate(arm, self.body, context.scene,
-                                         _path(preferences.get(context).data_dir) or None)
+            arm, body, warning = import_file(_path(self.filepath), context.scene,
+                                             configure_render=self.configure_render,
+                                             background=self.background_image, onto_body=self.onto_body,
+                                             body=self.body, data_dir=_path(preferences.get(context).data_dir) or None)
         except Exception as exc:
             return _fail(self, exc)
         context.scene.posesynth.estimate_path = self.filepath
@@ -354,8 +351,8 @@ class ImportEstimate(bpy.types.Operator, ImportHelper):
                 obj.select_set(False)
             arm.select_set(True)
             view_layer.objects.active = arm
-        if arm["posesynth_image"] and not arm["posesynth_image_loaded"]:
-            self.report({"WARNING"}, f"PoseSynth: image {arm['posesynth_image']} not found; no background image")
+        if warning:
+            self.report({"WARNING"}, f"PoseSynth: {warning}")
         onto = f"; {body.name} posed like it" if body is not None else ""
         self.report({"INFO"}, f"PoseSynth: imported {arm.name} under {arm.parent.name}{onto}")
         return {"FINISHED"}

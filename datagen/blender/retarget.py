@@ -52,17 +52,23 @@ def read_rig(arm_obj: bpy.types.Object) -> TargetRig:
 
 
 def bake(arm_obj: bpy.types.Object, result: Retargeted, action_name: str | None = None,
-         frame_start: int = 1) -> bpy.types.Action:
+         frame_start: int = 1, frames: np.ndarray | None = None) -> bpy.types.Action:
     """Write ``result`` as an action on ``arm_obj`` (frames ``frame_start ...``); return the action.
 
     Every bone gets ``rotation_quaternion`` keys (rotation mode set to QUATERNION), the root
-    bone ``location`` keys; the scene's frame range and fps are set to the clip.
+    bone ``location`` keys; the scene's frame range and fps are set to the clip. ``frames``: the
+    scene frame of each of the result's frames instead (increasing; e.g. a video's frames that
+    have an estimate); the range is then its first to last.
     """
     if arm_obj.animation_data is not None and arm_obj.animation_data.action is not None:
         arm_obj.animation_data.action = None
     action = compat.ensure_action(arm_obj, action_name or f"{arm_obj.name}_retarget")
     F = result.num_frames
-    frames = np.arange(frame_start, frame_start + F, dtype=np.float64)
+    if frames is None:
+        frames = np.arange(frame_start, frame_start + F, dtype=np.float64)
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.shape != (F,):
+        raise ValueError(f"bake: {len(frames)} frames given for a result of {F} frames")
     quats = result.quaternions()
     root = result.bone_map.root
 
@@ -85,7 +91,7 @@ def bake(arm_obj: bpy.types.Object, result: Retargeted, action_name: str | None 
             for i in range(3):
                 add_curve(f'pose.bones["{name}"].location', i, result.root_location[:, i], name)
     scene = bpy.context.scene
-    scene.frame_start, scene.frame_end = frame_start, frame_start + F - 1
+    scene.frame_start, scene.frame_end = int(frames[0]), int(frames[-1])
     fps = float(result.fps)
     scene.render.fps = max(1, round(fps))
     scene.render.fps_base = scene.render.fps / fps

@@ -241,4 +241,36 @@ def sequence_joints_at(arm_obj: bpy.types.Object, frame: int, world: bool = True
     return names, tails @ M[:3, :3].T + M[:3, 3]
 
 
-__all__ = ["SEQUENCE_PROP", "bone_keys", "import_sequence", "sequence_joints_at"]
+def import_file(path: str | Path, scene: bpy.types.Scene | None = None, *, configure_render: bool = True,
+                background: bool = True, onto_body: bool = False, body: str = "mannequin",
+                data_dir: str | Path | None = None) -> tuple[bpy.types.Object, bpy.types.Object | None, str]:
+    """What ``posesynth.import_estimate`` does with a file: an estimate file becomes a posed armature
+    (:func:`datagen.blender.estimate_import.import_estimate`, ``onto_body``: :func:`retarget_estimate`), a
+    sequence file an animated one (:func:`import_sequence`, ``onto_body``: :func:`retarget_sequence`, an
+    action). Returns (armature, body or None, a warning or "")."""
+    from datagen.core.files import load_json
+
+    path = Path(path)
+    try:
+        data = load_json(path)
+    except (OSError, ValueError):
+        data = None  # import_estimate reports what is wrong with the file
+    if data is not None and sequence_file.is_sequence(data):
+        from datagen.blender.estimate_retarget import retarget_sequence
+
+        arm = import_sequence(path, scene, background_movie=background)
+        posed = retarget_sequence(arm, body, scene, data_dir) if onto_body else None
+        src = json.loads(arm[SEQUENCE_PROP])["source"]
+        warn = "" if arm["posesynth_movie_loaded"] or not background else f"video {src} not loaded; no background"
+        return arm, posed, warn
+    from datagen.blender.estimate_import import import_estimate
+    from datagen.blender.estimate_retarget import retarget_estimate
+
+    arm = import_estimate(path, scene, configure_render=configure_render, background_image=background)
+    posed = retarget_estimate(arm, body, scene, data_dir) if onto_body else None
+    warn = (f"image {arm['posesynth_image']} not found; no background image"
+            if arm["posesynth_image"] and not arm["posesynth_image_loaded"] else "")
+    return arm, posed, warn
+
+
+__all__ = ["SEQUENCE_PROP", "bone_keys", "import_file", "import_sequence", "sequence_joints_at"]

@@ -79,8 +79,9 @@ def _pattern_files(spec: str) -> list[Path | None]:
     head, tail = spec[:m.start()], spec[m.end():]
     found: dict[int, Path] = {}
     width = int(m.group(2)) if m.group(2) else 0
-    rx = re.compile(re.escape(Path(head).name) + r"(\d+)" + re.escape(tail) + "$")
-    folder = Path(head).parent
+    folder_text, prefix = os.path.split(head)
+    rx = re.compile(re.escape(prefix) + r"(\d+)" + re.escape(tail) + "$")
+    folder = Path(folder_text or ".")
     if folder.is_dir():
         for p in folder.iterdir():
             r = rx.match(p.name)

@@ -92,6 +92,13 @@ def _estimate(r: Run, path: str, estimator: str, **fields: object) -> None:
         assert est[key] == value, (key, est[key])
 
 
+def _sequence(r: Run, path: str, estimator: str, frames: int) -> None:
+    from datagen.dataset.sequence_file import read_sequence
+
+    seq = read_sequence(r.path(path))
+    assert seq["estimator"] == estimator and seq["frame_count"] == frames, (seq["estimator"], seq["frame_count"])
+
+
 def _checkpoint(r: Run, path: str, kind: str) -> None:
     from pipeline.fisheye.checkpoint import load_model
 
@@ -139,6 +146,16 @@ TABLE = [
     # estimator B
     Cmd(".venv/bin/python -m pipeline estimate --estimator fisheye --image out/ego/images/00000000.png",
         check=lambda r: _estimate(r, "out/ego.estimate.json", "fisheye")),
+    Cmd(".venv/bin/python -m pipeline estimate --estimator fisheye --image out/ego/images --out",
+        add=["--no-progress"], check=lambda r: _estimate(r, "out/ego_estimates/00000000.estimate.json", "fisheye")),
+    Cmd(".venv/bin/python -m datagen.cli.video out/ego/images", check=_files("out/ego.mp4")),
+    Cmd(".venv/bin/python -m pipeline estimate --estimator fisheye --image out/ego.mp4", add=["--no-progress"],
+        check=lambda r: _sequence(r, "out/ego.sequence.json", "fisheye", 1)),
+    Cmd(".venv/bin/python -m datagen.cli.video out/ext/images", check=_files("out/ext.mp4")),
+    Cmd(".venv/bin/python -m pipeline estimate --estimator selfocc --image out/ext.mp4", add=["--no-progress"],
+        check=lambda r: _sequence(r, "out/ext.sequence.json", "selfocc", 1)),
+    Cmd(".venv/bin/python benchmarks/video_throughput.py", add=["--frames", "6", "--size", "64"],
+        check=_printed("frames/s end to end")),
     Cmd(".venv/bin/python -m datagen --config pipeline/fisheye/datasets/test.toml --out out/ego_test",
         set={"--num": "1"}, check=lambda r: _labels(r, "out/ego_test", 1)),
     Cmd(".venv/bin/python -m pipeline evaluate --estimator fisheye --data out/ego_test", add=["--workers", "0"],

@@ -401,6 +401,10 @@ def test_import_sequence_as_an_animated_armature(ego_seq: Path, photo_seq: Path)
         assert bool(arm.hide_viewport) == hidden and float(arm["posesynth_valid"]) == (0.0 if hidden else 1.0)
     with pytest.raises(sf.SequenceFileError, match="every frame is a gap"):
         import_sequence(ego_seq)  # B's frames of capsule renders are all low-confidence
+    from datagen.blender.sequence_import import import_file
+
+    arm, body, warning = import_file(ego_seq)  # what posesynth.import_estimate calls
+    assert body is None and "low-confidence frames are keyed" in warning and arm["posesynth_movie_loaded"]
 
 
 @pytest.mark.bpy

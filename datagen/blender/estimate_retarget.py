@@ -200,59 +200,6 @@ def import_estimate_onto_body(source: str | Path | Mapping[str, Any], scene: bpy
 
 
 
-def retarget_sequence(sequence: bpy.types.Object, body: str | bpy.types.Object = "mannequin",
-                      scene: bpy.types.Scene | None = None, data_dir: str | Path | None = None,
-                      name: str | None = None) -> bpy.types.Object:
-    """Retarget an imported sequence armature (:func:`datagen.blender.sequence_import.import_sequence`) onto a
-    body as an action: every keyed frame's joints (as Blender evaluates the armature there, world, metres)
-    are filled (:func:`fill_canonical`) and posed exactly as in :func:`retarget_estimate`, the poses become one
-    :class:`datagen.mocap.Motion` (the video's fps) retargeted with the mocap machinery and baked
-    (:func:`datagen.blender.retarget.bake`) at the same scene frames; gap frames get no key. The body's
-    object is moved once so that its pelvis is the estimate's at the first keyed frame. Returns the body
-    (custom property ``posesynth_estimate_armature``).
-    """
-    from datagen.blender.bodies import build_body, clear_pose
-    from datagen.blender.retarget import bake, read_rig
-    from datagen.blender.sequence_import import SEQUENCE_PROP, sequence_joints_at
-
-    if sequence is None or SEQUENCE_PROP not in sequence:
-        raise EstimateRetargetError(f"{getattr(sequence, 'name', sequence)!r} is not an imported PoseSynth sequence")
-    meta = json.loads(sequence[SEQUENCE_PROP])
-    scene = scene or bpy.context.scene
-    saved = (scene.frame_start, scene.frame_end, scene.frame_current)
-    if isinstance(body, str):
-        body = build_body(body, data_dir=data_dir or None, name=name or f"{sequence.name} body",
-                          collection=scene.collection)
-    clear_pose(body)
-    bpy.context.view_layer.update()
-    template = rest_template(body)
-    names, parents = mocap.canonical_joints(), mocap.canonical_parents()
-    to_canon = canonical_names_of(meta["joint_names"])
-    rest = np.array([template[n] for n in names])
-    motions, fills = [], []
-    for k in meta["keyed_frames"]:
-        est_names, world = sequence_joints_at(sequence, int(k))
-        known = {to_canon[n]: world[i] for i, n in enumerate(est_names) if n in to_canon}
-        filled = fill_canonical(known, template)
-        fills.append(filled)
-        motions.append(pose_motion(names, np.array([filled[n] for n in names]), rest, parents, frames=1))
-    first = motions[0]
-    motion = mocap.Motion(joint_names=list(names), parents=np.array(parents), offsets=first.offsets,
-                          local_rotations=np.concatenate([m.local_rotations for m in motions]),
-                          translations=np.concatenate([m.translations for m in motions]), fps=float(meta["fps"]),
-                          source=f"sequence {sequence.name}", scale=1.0, format="estimate")
-    result = retarget(motion, read_rig(body), load_bone_map(str(bone_map_name(body))), identity_mapping(names))
-    frames = np.asarray(meta["keyed_frames"], dtype=np.float64) + int(meta["frame_start"])
-    bake(body, result, action_name=f"{body.name} from {sequence.name}", frames=frames)
-    scene.frame_set(int(frames[0]))
-    posed = body_canonical_joints(body)
-    body.location = body.location + Vector(tuple(float(x) for x in fills[0]["pelvis"] - posed["pelvis"]))
-    scene.frame_start, scene.frame_end = saved[0], saved[1]
-    scene.frame_set(saved[2])
-    body[SOURCE_PROP] = sequence.name
-    return body
-
-
 def segment_angles(estimate: bpy.types.Object, body: bpy.types.Object) -> dict[str, float]:
     """Angle (degrees) between each estimate bone (parent joint -> joint, both canonical joints of the
     body) and the same segment on the posed body, keyed ``"parent->joint"`` (estimate names)."""
@@ -283,6 +230,5 @@ __all__ = [
     "joint_errors",
     "rest_template",
     "retarget_estimate",
-    "retarget_sequence",
     "segment_angles",
 ]

@@ -32,7 +32,7 @@ from typing import Any
 
 import bpy
 import numpy as np
-from mathutils import Matrix
+from mathutils import Matrix, Vector
 
 from datagen.blender import compat
 from datagen.core.geometry import CV_TO_BLENDER_CAMERA
@@ -128,6 +128,40 @@ def _movie_background(camera: bpy.types.Object, seq: Mapping[str, Any], frame_st
     return True
 
 
+def _animate(arm_obj: bpy.types.Object, action_name: str, seq: Mapping[str, Any], ks: np.ndarray,
+             joints_cv: np.ndarray, frame_start: int, min_bone_length: float) -> None:
+    """Build the bones from the first keyed frame and key every frame ``ks`` (joints (K, J, 3), OpenCV camera,
+    metres) at scene frame ``frame_start + k``; key ``posesynth_valid`` / hiding on every frame (gaps)."""
+    from datagen.blender.estimate_import import _build_bones
+
+    names, parents = list(seq["joint_names"]), list(seq["parents"])
+    joints_bl = joints_cv @ CV_TO_BLENDER_CAMERA[:3, :3].T
+    layouts = [bone_layout(names, j, parents, min_bone_length) for j in joints_bl]
+    rest = [type(s)(s.name, s.head, s.tail, None, False, s.roll_towards) for s in layouts[0]]
+    _build_bones(arm_obj, rest)
+    rest_mats = {}
+    for bone in arm_obj.data.bones:
+        M = np.array(bone.matrix_local, dtype=np.float64)
+        M[3, 3] = float(bone.length)
+        rest_mats[bone.name] = M
+    keys = bone_keys(rest_mats, layouts)
+    action = compat.ensure_action(arm_obj, action_name)
+    frames = (ks + frame_start).astype(np.float64)
+    for bone, channels in keys.items():
+        pb = arm_obj.pose.bones[bone]
+        pb.rotation_mode = "QUATERNION"
+        for channel, values in channels.items():
+            for i in range(values.shape[1]):
+                _add_curve(action, arm_obj, f'pose.bones["{bone}"].{channel}', i, frames, values[:, i], "LINEAR",
+                           bone)
+    all_frames = np.arange(seq["frame_count"], dtype=np.float64) + frame_start
+    valid = np.isin(np.arange(seq["frame_count"]), ks).astype(np.float64)
+    arm_obj["posesynth_valid"] = 1.0
+    _add_curve(action, arm_obj, '["posesynth_valid"]', 0, all_frames, valid, "CONSTANT")
+    for prop in ("hide_viewport", "hide_render"):
+        _add_curve(action, arm_obj, prop, 0, all_frames, 1.0 - valid, "CONSTANT")
+
+
 def import_sequence(source: str | Path | Mapping[str, Any], scene: bpy.types.Scene | None = None, *,
                     name: str | None = None, collection: bpy.types.Collection | None = None,
                     world_to_camera: np.ndarray | None = None, smoothed: bool = True,
@@ -153,7 +187,7 @@ def import_sequence(source: str | Path | Mapping[str, Any], scene: bpy.types.Sce
         keyed frame as an estimate, so single-pose tools work on the rest pose), ``posesynth_estimator``,
         ``posesynth_movie_loaded``, ``posesynth_parents``.
     """
-    from datagen.blender.estimate_import import ESTIMATE_PROP, _build_bones, apply_camera_model
+    from datagen.blender.estimate_import import ESTIMATE_PROP, apply_camera_model
     from datagen.core.cameras import from_dict
 
     if isinstance(source, Mapping):
@@ -184,31 +218,7 @@ def import_sequence(source: str | Path | Mapping[str, Any], scene: bpy.types.Sce
     arm_obj.matrix_parent_inverse = Matrix.Identity(4)
     arm_obj.show_in_front = True
     names, parents = list(seq["joint_names"]), list(seq["parents"])
-    joints_bl = joints_cv @ CV_TO_BLENDER_CAMERA[:3, :3].T
-    layouts = [bone_layout(names, j, parents, min_bone_length) for j in joints_bl]
-    rest = [type(s)(s.name, s.head, s.tail, None, False, s.roll_towards) for s in layouts[0]]
-    _build_bones(arm_obj, rest)
-    rest_mats = {}
-    for bone in arm_obj.data.bones:
-        M = np.array(bone.matrix_local, dtype=np.float64)
-        M[3, 3] = float(bone.length)
-        rest_mats[bone.name] = M
-    keys = bone_keys(rest_mats, layouts)
-    action = compat.ensure_action(arm_obj, f"{name} action")
-    frames = (ks + frame_start).astype(np.float64)
-    for bone, channels in keys.items():
-        pb = arm_obj.pose.bones[bone]
-        pb.rotation_mode = "QUATERNION"
-        for channel, values in channels.items():
-            for i in range(values.shape[1]):
-                _add_curve(action, arm_obj, f'pose.bones["{bone}"].{channel}', i, frames, values[:, i], "LINEAR",
-                           bone)
-    all_frames = np.arange(seq["frame_count"], dtype=np.float64) + frame_start
-    valid = np.isin(np.arange(seq["frame_count"]), ks).astype(np.float64)
-    arm_obj["posesynth_valid"] = 1.0
-    _add_curve(action, arm_obj, '["posesynth_valid"]', 0, all_frames, valid, "CONSTANT")
-    for prop in ("hide_viewport", "hide_render"):
-        _add_curve(action, arm_obj, prop, 0, all_frames, 1.0 - valid, "CONSTANT")
+    _animate(arm_obj, f"{name} action", seq, ks, joints_cv, frame_start, min_bone_length)
     first = next(f for f in seq["frames"] if f["frame"] == int(ks[0]))
     est = {k: v for k, v in first.items() if not k.endswith("_smoothed")}
     est.update(joint_names=names, parents=parents, joints_3d_cam=joints_cv[0].tolist(), camera=seq["camera"])
@@ -224,7 +234,7 @@ def import_sequence(source: str | Path | Mapping[str, Any], scene: bpy.types.Sce
     fps = float(seq["fps"])
     scene.render.fps = max(1, round(fps))
     scene.render.fps_base = scene.render.fps / fps
-    scene.frame_set(int(frames[0]))
+    scene.frame_set(int(ks[0] + frame_start))
     return arm_obj
 
 
@@ -241,13 +251,78 @@ def sequence_joints_at(arm_obj: bpy.types.Object, frame: int, world: bool = True
     return names, tails @ M[:3, :3].T + M[:3, 3]
 
 
+def retarget_sequence(sequence: bpy.types.Object, body: str | bpy.types.Object = "mannequin",
+                      scene: bpy.types.Scene | None = None, data_dir: str | Path | None = None,
+                      name: str | None = None) -> bpy.types.Object:
+    """Retarget an imported sequence armature (:func:`datagen.blender.sequence_import.import_sequence`) onto a
+    body as an action: every keyed frame's joints (as Blender evaluates the armature there, world, metres)
+    are filled (:func:`fill_canonical`) and posed exactly as in :func:`retarget_estimate`, the poses become one
+    :class:`datagen.mocap.Motion` (the video's fps) retargeted with the mocap machinery and baked
+    (:func:`datagen.blender.retarget.bake`) at the same scene frames; gap frames get no key. The body's
+    object is moved once so that its pelvis is the estimate's at the first keyed frame. Returns the body
+    (custom property ``posesynth_estimate_armature``).
+    """
+    from datagen import mocap
+    from datagen.blender.bodies import build_body, clear_pose
+    from datagen.blender.estimate_retarget import SOURCE_PROP, body_canonical_joints, rest_template
+    from datagen.blender.retarget import bake, read_rig
+    from datagen.bodies.bone_map import bone_map_name, load_bone_map
+    from datagen.retarget.estimate import (
+        EstimateRetargetError,
+        canonical_names_of,
+        fill_canonical,
+        identity_mapping,
+        pose_motion,
+    )
+    from datagen.retarget.transfer import retarget
+
+    if sequence is None or SEQUENCE_PROP not in sequence:
+        raise EstimateRetargetError(f"{getattr(sequence, 'name', sequence)!r} is not an imported PoseSynth sequence")
+    meta = json.loads(sequence[SEQUENCE_PROP])
+    scene = scene or bpy.context.scene
+    saved = (scene.frame_start, scene.frame_end, scene.frame_current)
+    if isinstance(body, str):
+        body = build_body(body, data_dir=data_dir or None, name=name or f"{sequence.name} body",
+                          collection=scene.collection)
+    clear_pose(body)
+    bpy.context.view_layer.update()
+    template = rest_template(body)
+    names, parents = mocap.canonical_joints(), mocap.canonical_parents()
+    to_canon = canonical_names_of(meta["joint_names"])
+    rest = np.array([template[n] for n in names])
+    motions, fills = [], []
+    for k in meta["keyed_frames"]:
+        est_names, world = sequence_joints_at(sequence, int(k))
+        known = {to_canon[n]: world[i] for i, n in enumerate(est_names) if n in to_canon}
+        filled = fill_canonical(known, template)
+        fills.append(filled)
+        motions.append(pose_motion(names, np.array([filled[n] for n in names]), rest, parents, frames=1))
+    first = motions[0]
+    motion = mocap.Motion(joint_names=list(names), parents=np.array(parents), offsets=first.offsets,
+                          local_rotations=np.concatenate([m.local_rotations for m in motions]),
+                          translations=np.concatenate([m.translations for m in motions]), fps=float(meta["fps"]),
+                          source=f"sequence {sequence.name}", scale=1.0, format="estimate")
+    result = retarget(motion, read_rig(body), load_bone_map(str(bone_map_name(body))), identity_mapping(names))
+    frames = np.asarray(meta["keyed_frames"], dtype=np.float64) + int(meta["frame_start"])
+    bake(body, result, action_name=f"{body.name} from {sequence.name}", frames=frames)
+    scene.frame_set(int(frames[0]))
+    posed = body_canonical_joints(body)
+    body.location = body.location + Vector(tuple(float(x) for x in fills[0]["pelvis"] - posed["pelvis"]))
+    scene.frame_start, scene.frame_end = saved[0], saved[1]
+    scene.frame_set(saved[2])
+    body[SOURCE_PROP] = sequence.name
+    return body
+
+
 def import_file(path: str | Path, scene: bpy.types.Scene | None = None, *, configure_render: bool = True,
                 background: bool = True, onto_body: bool = False, body: str = "mannequin",
                 data_dir: str | Path | None = None) -> tuple[bpy.types.Object, bpy.types.Object | None, str]:
     """What ``posesynth.import_estimate`` does with a file: an estimate file becomes a posed armature
-    (:func:`datagen.blender.estimate_import.import_estimate`, ``onto_body``: :func:`retarget_estimate`), a
+    (:func:`datagen.blender.estimate_import.import_estimate`, ``onto_body``:
+    :func:`datagen.blender.estimate_retarget.retarget_estimate`), a
     sequence file an animated one (:func:`import_sequence`, ``onto_body``: :func:`retarget_sequence`, an
-    action). Returns (armature, body or None, a warning or "")."""
+    action; when no frame is ``ok``, the ``low_confidence`` frames are keyed, with a warning). Returns
+    (armature, body or None, a warning or "")."""
     from datagen.core.files import load_json
 
     path = Path(path)
@@ -256,13 +331,14 @@ def import_file(path: str | Path, scene: bpy.types.Scene | None = None, *, confi
     except (OSError, ValueError):
         data = None  # import_estimate reports what is wrong with the file
     if data is not None and sequence_file.is_sequence(data):
-        from datagen.blender.estimate_retarget import retarget_sequence
-
-        arm = import_sequence(path, scene, background_movie=background)
+        low = not any(f.get("status") == "ok" for f in data.get("frames", []))
+        arm = import_sequence(path, scene, background_movie=background, include_low_confidence=low)
         posed = retarget_sequence(arm, body, scene, data_dir) if onto_body else None
         src = json.loads(arm[SEQUENCE_PROP])["source"]
-        warn = "" if arm["posesynth_movie_loaded"] or not background else f"video {src} not loaded; no background"
-        return arm, posed, warn
+        warns = ["no frame is ok: the low-confidence frames are keyed"] if low else []
+        if background and not arm["posesynth_movie_loaded"]:
+            warns.append(f"video {src} not loaded; no background")
+        return arm, posed, "; ".join(warns)
     from datagen.blender.estimate_import import import_estimate
     from datagen.blender.estimate_retarget import retarget_estimate
 
@@ -273,4 +349,4 @@ def import_file(path: str | Path, scene: bpy.types.Scene | None = None, *, confi
     return arm, posed, warn
 
 
-__all__ = ["SEQUENCE_PROP", "bone_keys", "import_file", "import_sequence", "sequence_joints_at"]
+__all__ = ["SEQUENCE_PROP", "bone_keys", "import_file", "import_sequence", "retarget_sequence", "sequence_joints_at"]

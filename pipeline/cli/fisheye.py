@@ -211,6 +211,7 @@ def _run_many(args: argparse.Namespace, inputs: Any, camera: dict[str, Any] | No
     opts = sequence_options(args)
     checkpoint = checkpoint_or_default("fisheye", args.checkpoint)
     model, data = load_model(checkpoint, kind="full", map_location=args.device)
+    model = model.to(memory_format=torch.channels_last)  # with channels_last inputs: faster CPU convolutions
     threshold = confidence_threshold(data.meta)
 
     def batch(rgbs: list[Any], names: list[str | None]) -> list[Any]:

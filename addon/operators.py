@@ -266,7 +266,7 @@ class CancelDataset(bpy.types.Operator):
 
 
 class EstimateImage(bpy.types.Operator):
-    """Run estimator A or B on an image (or the last render) out of process, then import the estimate"""
+    """Run estimator A or B on an image, a video (or the last render) out of process, then import the result"""
 
     bl_idname = "posesynth.estimate_image"
     bl_label = "Run estimator"
@@ -293,7 +293,7 @@ class EstimateImage(bpy.types.Operator):
         prefs = preferences.get(context)
         try:
             from datagen.blender import addon_actions as actions
-            from datagen.blender.estimate_import import import_estimate
+            from datagen.blender.sequence_import import import_file
             from datagen.dataset.estimators import ESTIMATORS, known_camera_of, pipeline_checkout, run_estimator
 
             name = ESTIMATORS[self.estimator]
@@ -304,11 +304,8 @@ class EstimateImage(bpy.types.Operator):
                              search_path=pipeline_checkout())
             settings.estimate_path = out
             if self.import_result:
-                arm = import_estimate(out, context.scene)
-                if self.onto_body:
-                    from datagen.blender.estimate_retarget import retarget_estimate
-
-                    retarget_estimate(arm, self.body, context.scene, _path(prefs.data_dir) or None)
+                import_file(out, context.scene, onto_body=self.onto_body, body=self.body,
+                            data_dir=_path(prefs.data_dir) or None)
         except Exception as exc:
             return _fail(self, exc)
         self.report({"INFO"}, f"PoseSynth: estimate written to {out}")

@@ -455,3 +455,24 @@ def test_video_reader_skips_done_frames(work: Path) -> None:
     src = video.open_video(video.resolve_inputs(clip.path))
     got = [f.index for f in src.frames(skip={0, 1, 4})]
     assert got == [2, 3, 5]
+
+
+def test_run_estimator_on_a_video_reads_the_sequence_back(tmp_path: Path, ego: Any, ego_seq: Path) -> None:
+    """What the add-on's Run estimator does with a video: the child writes a sequence file, read back validated."""
+    import stat
+    import sys
+
+    from datagen.dataset.estimators import is_video, run_estimator
+
+    script = tmp_path / "fake_python"
+    script.write_text(f"""#!{sys.executable}
+import shutil, sys
+args = sys.argv[1:]
+if "--help" in args:
+    sys.exit(0)
+shutil.copy({str(ego_seq)!r}, args[args.index("--out") + 1])
+""")
+    script.chmod(script.stat().st_mode | stat.S_IXUSR)
+    assert is_video(ego.path) and not is_video("a.png")
+    seq = run_estimator(str(script), "fisheye", ego.path, tmp_path / "out.sequence.json")
+    assert seq["frame_count"] == 24 and seq["_path"] == str((tmp_path / "out.sequence.json").resolve())

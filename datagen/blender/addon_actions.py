@@ -198,8 +198,12 @@ def render_preview(scene: bpy.types.Scene, camera: bpy.types.Object | None = Non
 
 
 def default_estimate_path(image: str | Path, estimator: str) -> Path:
-    """Where an estimate of ``image`` goes by default: ``<Blender temp dir>/<stem>.<estimator>.estimate.json``."""
-    return Path(bpy.app.tempdir or tempfile.gettempdir()) / f"{Path(image).stem}.{estimator}.estimate.json"
+    """Where an estimate of ``image`` goes by default: ``<Blender temp dir>/<stem>.<estimator>.estimate.json``
+    (``.sequence.json`` for a video: :data:`datagen.dataset.estimators.VIDEO_SUFFIXES`)."""
+    from datagen.dataset.estimators import is_video
+
+    kind = "sequence" if is_video(image) else "estimate"
+    return Path(bpy.app.tempdir or tempfile.gettempdir()) / f"{Path(image).stem}.{estimator}.{kind}.json"
 
 
 #: Running dataset jobs by id (the modal operator polls them; operators cannot hold Python objects).

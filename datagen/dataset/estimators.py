@@ -14,6 +14,13 @@ from datagen.dataset.estimate_file import read_estimate
 
 #: Estimators the add-on offers: UI key -> name passed to ``python -m pipeline estimate --estimator``.
 ESTIMATORS = {"A": "selfocc", "B": "fisheye"}
+#: Suffixes of the video files ``python -m pipeline estimate`` turns into sequence files (pipeline.common.video).
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv", ".ogv")
+
+
+def is_video(path: str | Path) -> bool:
+    """Whether ``path`` names a video file (by its suffix): the estimator writes a sequence file for it."""
+    return Path(path).suffix.lower() in VIDEO_SUFFIXES
 
 
 class EstimatorError(RuntimeError):
@@ -85,7 +92,8 @@ def check_estimator(python: str | None, estimator: str, search_path: str | Path 
 def run_estimator(python: str | None, estimator: str, image: str | Path, out: str | Path, device: str = "cpu",
                   camera: Mapping[str, Any] | None = None, checkpoint: str | Path | None = None,
                   search_path: str | Path | None = None, timeout: float | None = None) -> dict[str, Any]:
-    """Run ``estimator`` on ``image`` in the estimator environment; return the validated estimate.
+    """Run ``estimator`` on ``image`` in the estimator environment; return the validated estimate
+    (for a video, :func:`is_video`, the validated sequence file).
 
     ``camera``: a known camera (spec dict) passed as ``--camera`` (a JSON file next to ``out``);
     ``checkpoint``: the estimator's weights. The child runs in ``out``'s folder with absolute paths.
@@ -116,6 +124,10 @@ def run_estimator(python: str | None, estimator: str, image: str | Path, out: st
         raise EstimatorError(f"estimator {estimator} failed (exit status {proc.returncode}): {_last_line(proc)}{hint}")
     if not out.is_file():
         raise EstimatorError(f"estimator {estimator} wrote no estimate file {out}")
+    if is_video(image):
+        from datagen.dataset.sequence_file import read_sequence
+
+        return read_sequence(out)
     return read_estimate(out)
 
 
@@ -142,9 +154,11 @@ def known_camera_of(image: str | Path) -> dict[str, Any] | None:
 
 __all__ = [
     "ESTIMATORS",
+    "VIDEO_SUFFIXES",
     "EstimatorError",
     "check_estimator",
     "estimator_command",
+    "is_video",
     "known_camera_of",
     "pipeline_checkout",
     "run_estimator",

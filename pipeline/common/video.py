@@ -40,12 +40,11 @@ from typing import Any
 import cv2
 import numpy as np
 
+from datagen.dataset.estimators import VIDEO_SUFFIXES  # file suffixes read as videos (cv2.VideoCapture)
 from pipeline.common.temporal import DEFAULT_POLYORDER, DEFAULT_WINDOW, savgol_runs
 
 #: File suffixes read as single images (folders and globs keep only these).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
-#: File suffixes read as videos through cv2.VideoCapture.
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv", ".ogv")
 #: Frames per second of an image-sequence pattern when ``--fps`` is not given.
 DEFAULT_PATTERN_FPS = 30.0
 #: Consecutive failed decodes after which a video is taken to end there (the rest: unreadable).

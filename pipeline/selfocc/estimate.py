@@ -221,9 +221,10 @@ class LiftPool:
             return _Done(str(exc))
 
     def close(self) -> None:
-        """Stop the workers."""
+        """Stop the workers (every batch has collected its results by then; after an error nothing is pending
+        that is worth waiting for)."""
         if self.pool is not None:
-            self.pool.close()
+            self.pool.terminate()
             self.pool.join()
             self.pool = None
 

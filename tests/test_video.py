@@ -476,3 +476,23 @@ shutil.copy({str(ego_seq)!r}, args[args.index("--out") + 1])
     assert is_video(ego.path) and not is_video("a.png")
     seq = run_estimator(str(script), "fisheye", ego.path, tmp_path / "out.sequence.json")
     assert seq["frame_count"] == 24 and seq["_path"] == str((tmp_path / "out.sequence.json").resolve())
+
+
+def test_images_to_video(tmp_path: Path, ego: Any) -> None:
+    """``python -m datagen.cli.video``: a folder of frames -> a clip whose frame k is image k; bad input named."""
+    from datagen.cli.video import main as video_main
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, rgb in enumerate(ego.frames[:5]):
+        cv2.imwrite(str(folder / f"{k:03d}.png"), rgb[..., ::-1])
+    assert video_main([str(folder), "--out", str(tmp_path / "c.avi"), "--fps", "10"]) == 0
+    src = video.open_video(video.resolve_inputs(tmp_path / "c.avi"))
+    assert (src.frame_count, src.fps, src.width) == (5, 10.0, 128)
+    frames = list(src.frames())
+    assert float(np.abs(frames[3].rgb.astype(float) - ego.frames[3]).mean()) < 6.0  # MJPG: lossy
+    cv2.imwrite(str(folder / "009.png"), np.zeros((8, 8, 3), np.uint8))
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert video_main([str(folder), "--out", str(tmp_path / "d.mp4")]) == 1
+    assert "009.png: is 8x8, the first image 128x128" in err.getvalue()

@@ -46,14 +46,14 @@ def _shape_text(body: dict[str, Any]) -> str:
     return f"{sex} {s.age_years:.0f}y w{s.weight:.2f} m{s.muscle:.2f}"
 
 
-def _plans(n: int, seed: int, kinds: list[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def _plans(n: int, seed: int, kinds: list[str]) -> list[dict[str, Any]]:
     from datagen.dataset.config import load_config
     from datagen.dataset.sampling import plan_sample, resolve_clips
 
     cfg = load_config("external_pinhole")
     cfg["body"]["kinds"] = kinds
     clips = resolve_clips(cfg)
-    return cfg, [plan_sample(cfg, clips, seed, i) for i in range(n)]
+    return [plan_sample(cfg, clips, seed, i) for i in range(n)]
 
 
 def _tile(stage: Any, sample: Any, T: np.ndarray, width: int, height: int, lines: list[str]) -> np.ndarray:
@@ -95,7 +95,7 @@ def render_sheets(n: int, seed: int, kinds: list[str], width: int = 160,
     from datagen.blender.scene import SampleStage
     from datagen.dataset.rigs import external_camera
 
-    cfg, plans = _plans(n, seed, kinds)
+    plans = _plans(n, seed, kinds)
     stage = SampleStage()
     background = {"ambient": WORLD_STRENGTH, "floor": True, "hue": 0.58, "saturation": 0.08, "value": 0.75,
                   "noise_scale": 4.0}

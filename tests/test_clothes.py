@@ -321,6 +321,18 @@ def test_config_and_plans_draw_clothes_for_makehuman_only(tmp_path: Path) -> Non
             assert len(worn) == 2 and worn[0] in outfits and worn[1] in ("shoes01", "shoes02")
     makehuman = [p["body"]["clothes"] for p in plans if p["body"]["kind"] == "makehuman"]
     assert len({tuple(w) for w in makehuman}) >= 4 and [] in makehuman  # combinations vary; some wear none
+    # a shaped body wears an outfit of its dominant sex or a unisex one (the .mhclo tags)
+    from datagen.bodies.clothes import list_clothes
+    from datagen.dataset.sampling import dominant_sex
+
+    tags = {c.name: set(c.tags) for c in list_clothes()}
+    sexes = set()
+    for p in plans:
+        if p["body"]["kind"] == "makehuman" and p["body"]["clothes"]:
+            sex = dominant_sex(p["body"]["shape"])
+            sexes.add(sex)
+            assert sex in tags[p["body"]["clothes"][0]] or not {"female", "male"} & tags[p["body"]["clothes"][0]]
+    assert sexes == {"female", "male"}
     # the clothes draw is a stream of its own: every other draw of a plan is as without clothes
     bare = dict(cfg, body=dict(cfg["body"], clothes="none"))
     for p in plans:
@@ -360,9 +372,10 @@ def test_a_stage_dresses_samples_and_the_mask_and_parts_cover_the_clothes(tmp_pa
     from datagen.blender.render import render_camera
     from datagen.blender.render_setup import setup_cycles
     from datagen.blender.scene import PERSON_PASS_INDEX, SampleStage, camera_pose
+    from datagen.bodies.skins import list_skins
     from datagen.core import cameras
     from datagen.dataset.config import load_config
-    from datagen.dataset.sampling import plan_sample, resolve_clips
+    from datagen.dataset.sampling import dominant_sex, plan_sample, resolve_clips
 
     cfg = load_config(_clothed_config(tmp_path))
     clips = resolve_clips(cfg)
@@ -377,6 +390,14 @@ def test_a_stage_dresses_samples_and_the_mask_and_parts_cover_the_clothes(tmp_pa
         skin = [m for m in sample.meshes if CLOTHES_PROP not in m]
         assert len(skin) == 1 and MASK_MODIFIER in skin[0].modifiers
         assert all(m.pass_index == PERSON_PASS_INDEX and "part_id" in m.data.attributes for m in sample.meshes)
+        # the skin matches the body's dominant sex; the shoes, not the bare feet, stand on the floor at rest
+        assert dominant_sex(plan["body"]["shape"]) in next(k.tags for k in list_skins()
+                                                           if k.name == sample.appearance["skin"])
+        lowest = {m.get(CLOTHES_PROP, "skin"): min(v.co.z for v in m.data.vertices) + sample.armature.location.z
+                  for m in sample.meshes}
+        assert abs(min(lowest[n] for n in lowest if n.startswith("shoes")) - 0.0) < 1e-5, lowest
+        assert lowest["skin"] == pytest.approx(sample.appearance["sole_lift_m"], abs=1e-5)
+        assert sample.appearance["sole_lift_m"] > 0.002  # the shoes' soles are a few millimetres thick
         counts.append({name: len(getattr(bpy.data, name)) for name in
                        ("objects", "meshes", "materials", "images", "node_groups")})
     assert counts[4:8] == counts[8:], counts  # nothing piles up once every item's template exists

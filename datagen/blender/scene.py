@@ -27,7 +27,7 @@ from datagen.blender.retarget import read_rig
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, body_bone_map, derived_joint_names, load_bone_map
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
-from datagen.dataset.sampling import load_motion
+from datagen.dataset.sampling import dominant_sex, load_motion
 from datagen.render.conversions import blackbody_rgb
 from datagen.retarget.transfer import Retargeted, matrices_to_quaternions, retarget
 
@@ -66,6 +66,26 @@ def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
     for mesh_obj in _meshes(arm):
         mesh_obj.data.transform(S)
     arm["posesynth_height"] = float(height_m)
+
+
+def sole_lift(meshes: list[bpy.types.Object]) -> float:
+    """Metres to raise a dressed body so that its shoes, not its bare feet, stand on the floor: how far the
+    lowest vertex of its shoes lies below the lowest vertex of its skin (rest pose, mesh data coordinates,
+    which are world coordinates for a dataset body); 0 without shoes."""
+    from datagen.blender.bodies import _coords
+    from datagen.bodies.clothes import list_clothes
+
+    shoes = {c.name for c in list_clothes() if c.is_shoes}
+
+    def lowest(objs: list[bpy.types.Object]) -> float:
+        z = [float(np.min(_coords(o)[:, 2])) for o in objs if len(o.data.vertices)]
+        return min(z) if z else 0.0
+
+    worn = [m for m in meshes if m.get(blender_clothes.CLOTHES_PROP) in shoes]
+    if not worn:
+        return 0.0
+    skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]
+    return max(0.0, lowest(skin) - lowest(worn))
 
 
 def _meshes(arm: bpy.types.Object) -> list[bpy.types.Object]:
@@ -122,9 +142,12 @@ def _skin_material(name: str, skin: Any) -> bpy.types.Material:
     return mat
 
 
-def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind: str, seed: int) -> dict[str, Any]:
+def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind: str, seed: int,
+                     sex: str | None = None) -> dict[str, Any]:
     """Skin and clothing colours from ``seed`` (mannequin: its own materials; MakeHuman: one of the shared
-    skins, textured; others: tinted). Returns what the label records: ``{"skin": name or None}``."""
+    skins, textured, among those tagged ``sex`` when given (a shaped body's dominant sex,
+    :func:`datagen.dataset.sampling.dominant_sex`); others: tinted). Returns what the label records:
+    ``{"skin": name or None}``."""
     rng = np.random.default_rng(seed)
     if kind == "mannequin":
         from datagen.blender.mannequin import apply_appearance as mannequin_appearance
@@ -139,6 +162,8 @@ def apply_appearance(arm: bpy.types.Object, meshes: list[bpy.types.Object], kind
 
     skin = tuple(float(c) for c in sample_skin_tone(rng)[0])
     skins = _skins() if kind == "makehuman" else []
+    if sex is not None:
+        skins = [k for k in skins if sex in k.tags] or skins
     chosen = skins[int(rng.integers(len(skins)))] if skins else None
     for mesh_obj in meshes:
         mats = [s.material for s in mesh_obj.material_slots if s.material is not None]
@@ -460,7 +485,8 @@ class SampleStage:
         ensure_part_ids(arm, bone_map, meshes)
         for m in meshes:
             m.pass_index = PERSON_PASS_INDEX
-        appearance = apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]))
+        appearance = apply_appearance(arm, meshes, plan["body"]["kind"], int(plan["appearance_seed"]),
+                                      dominant_sex(plan["body"].get("shape")))
         for m in meshes:  # part labels from the beauty render's Material Index pass
             split_materials_by_part(m)
         motion = load_motion(plan["clip"])
@@ -470,6 +496,8 @@ class SampleStage:
         start = max(0, int(plan["frame"]) - window)
         result = retarget(motion.slice(start, int(plan["frame"]) + window + 1), read_rig(arm), bone_map)
         frame = int(plan["frame"]) - start
+        appearance["sole_lift_m"] = lift = sole_lift(meshes)
+        arm.location.z = lift  # shoes on the floor (the retarget grounds the bare feet)
         pose_frame(arm, result, frame)
         names, joints = posed_joints(arm, result)
         skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]  # the landmarks are on the body's mesh

@@ -208,27 +208,41 @@ def sample_shape(spec: dict[str, Any], seed: int) -> dict[str, float] | None:
     return MacroShape(age=age, african=african, asian=asian, caucasian=caucasian, **values).to_dict()
 
 
-@lru_cache(maxsize=1)
-def _clothes_items() -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """(outfits, shoes): the clothing items of the data directory by name (listed once per process)."""
+@lru_cache(maxsize=4)
+def _clothes_items(sex: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(outfits, shoes): the clothing items of the data directory by name (listed once per process);
+    with ``sex`` ("female" | "male") only the outfits tagged with it or with neither sex (unisex)."""
     from datagen.bodies.clothes import list_clothes
 
     items = list_clothes()
-    return tuple(c.name for c in items if not c.is_shoes), tuple(c.name for c in items if c.is_shoes)
+    outfits = [c for c in items if not c.is_shoes]
+    if sex is not None:
+        outfits = [c for c in outfits if sex in c.tags or not {"female", "male"} & set(c.tags)] or outfits
+    return tuple(c.name for c in outfits), tuple(c.name for c in items if c.is_shoes)
 
 
-def draw_clothes(body_cfg: dict[str, Any], kind: str, rng: np.random.Generator) -> list[str]:
+def dominant_sex(shape: dict[str, Any] | None) -> str | None:
+    """``"female"`` (MakeHuman gender < 0.5), ``"male"``, or None without a shape: which skins and outfits
+    a shaped body draws from (their ``female`` / ``male`` tags)."""
+    if not shape:
+        return None
+    return "male" if float(shape["gender"]) >= 0.5 else "female"
+
+
+def draw_clothes(body_cfg: dict[str, Any], kind: str, rng: np.random.Generator,
+                 shape: dict[str, Any] | None = None) -> list[str]:
     """The clothing items a sample's body wears (``body.clothes``; only MakeHuman bodies wear any).
 
     ``"random"``: nothing with probability ``body.unclothed_p``, else one outfit and one pair of shoes,
-    each uniform over the items of the data directory (none there: nothing). ``rng`` is the
+    each uniform over the items of the data directory (none there: nothing); a shaped body draws its
+    outfit among those of its dominant sex (:func:`dominant_sex`) and the unisex ones. ``rng`` is the
     sample's own clothes stream, so that the other draws of a plan do not depend on it."""
     clothes = body_cfg["clothes"]
     if kind != "makehuman" or clothes == "none":
         return []
     if clothes != "random":
         return list(clothes)
-    outfits, shoes = _clothes_items()
+    outfits, shoes = _clothes_items(dominant_sex(shape))
     if rng.uniform() < float(body_cfg["unclothed_p"]):
         return []
     return [group[int(rng.integers(len(group)))] for group in (outfits, shoes) if group]
@@ -278,7 +292,7 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
         if not images:
             raise PlanError(f"background.images_dir {bg['images_dir']!r} holds no .jpg/.png/.exr/.hdr images")
         background["image"] = str(images[int(rng.integers(len(images)))])
-    body["clothes"] = draw_clothes(b, body["kind"], np.random.default_rng([seed, 2]))
+    body["clothes"] = draw_clothes(b, body["kind"], np.random.default_rng([seed, 2]), body["shape"])
     return {"index": index, "id": sample_id(index), "seed": seed, "clip": str(clip), "frame": frame,
             "body": body, "camera": camera, "rig": c["rig"], "pose": pose, "lights": lights,
             "background": background, "appearance_seed": int(rng.integers(1 << 31))}

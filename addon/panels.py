@@ -13,6 +13,13 @@ class _PoseSynthPanel:
     bl_region_type = "UI"
     bl_category = "PoseSynth"
 
+    def column(self) -> bpy.types.UILayout:
+        """The panel's column in Blender's property-split layout (labels left, values right), so that
+        every label reads whole at the default sidebar width."""
+        self.layout.use_property_split = True
+        self.layout.use_property_decorate = False
+        return self.layout.column()
+
 
 class MocapPanel(_PoseSynthPanel, bpy.types.Panel):
     """Mocap: a clip, a body template and the Retarget button."""
@@ -22,8 +29,8 @@ class MocapPanel(_PoseSynthPanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
-        col = self.layout.column()
-        col.prop(s, "mocap_path")
+        col = self.column()
+        col.prop(s, "mocap_path", text="Clip")
         col.prop(s, "body")
         op = col.operator("posesynth.retarget_mocap", icon="ARMATURE_DATA")
         op.filepath, op.body = s.mocap_path, s.body
@@ -39,31 +46,30 @@ class CameraPanel(_PoseSynthPanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
-        col = self.layout.column()
+        col = self.column()
         col.prop(s, "camera_model", expand=True)
-        row = col.row(align=True)
-        row.prop(s, "width")
-        row.prop(s, "height")
-        col.prop(s, "focal_px")
+        sub = col.column(align=True)
+        sub.prop(s, "width")
+        sub.prop(s, "height")
+        col.prop(s, "focal_px", text="Focal px")
         if s.camera_model == "FISHEYE":
-            col.prop(s, "fov_deg")
-            row = col.row(align=True)
-            row.prop(s, "k1")
-            row.prop(s, "k2")
+            col.prop(s, "fov_deg", text="FOV")
+            sub = col.column(align=True)
+            sub.prop(s, "k1")
+            sub.prop(s, "k2")
         col.prop(s, "egocentric")
         row = col.row(align=True)
         for randomise in (False, True):
-            op = row.operator("posesynth.setup_camera", text="Randomise" if randomise else "Set up camera",
+            op = row.operator("posesynth.setup_camera", text="Randomise" if randomise else "Set up",
                               icon="FILE_REFRESH" if randomise else "CAMERA_DATA")
             op.model, op.width, op.height, op.egocentric = s.camera_model, s.width, s.height, s.egocentric
             op.focal_px, op.fov_deg, op.k1, op.k2 = s.focal_px, s.fov_deg, s.k1, s.k2
             op.randomise, op.seed = randomise, s.camera_seed
-        row = col.row(align=True)
-        row.prop(s, "preview_samples")
-        op = row.operator("posesynth.render_preview", icon="RENDER_STILL")
+        col.prop(s, "preview_samples")
+        op = col.operator("posesynth.render_preview", text="Preview", icon="RENDER_STILL")
         op.samples = s.preview_samples
         if s.last_render:
-            col.label(text=f"Last render: {bpy.path.basename(s.last_render)}", icon="IMAGE_DATA")
+            col.label(text=f"Last: {bpy.path.basename(s.last_render)}", icon="IMAGE_DATA")
 
 
 class DatasetPanel(_PoseSynthPanel, bpy.types.Panel):
@@ -75,57 +81,56 @@ class DatasetPanel(_PoseSynthPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
         state = context.window_manager.posesynth_job
-        col = self.layout.column()
+        col = self.column()
         col.prop(s, "preset")
-        row = col.row(align=True)
-        row.prop(s, "count")
-        row.prop(s, "dataset_seed")
+        sub = col.column(align=True)
+        sub.prop(s, "count")
+        sub.prop(s, "dataset_seed")
         col.prop(s, "output_dir")
-        row = col.row(align=True)
-        row.prop(s, "dataset_width")
-        row.prop(s, "dataset_height")
+        sub = col.column(align=True)
+        sub.prop(s, "dataset_width")
+        sub.prop(s, "dataset_height")
         col.prop(s, "dataset_samples")
-        col.prop(s, "use_mocap")
+        col.prop(s, "use_mocap", text="Mocap clip")
         if state.running:
             if hasattr(col, "progress"):  # UILayout.progress exists from Blender 4.0 (feature test)
                 col.progress(factor=state.progress / 100.0, type="BAR", text=state.status)
             else:
-                col.label(text=f"Rendering {state.status} ({state.progress:.0f} %)", icon="RENDER_ANIMATION")
+                col.label(text=f"{state.status} ({state.progress:.0f} %)", icon="RENDER_ANIMATION")
             col.operator("posesynth.cancel_dataset", icon="CANCEL")
             return
-        op = col.operator("posesynth.render_dataset", icon="RENDER_ANIMATION")
+        op = col.operator("posesynth.render_dataset", text="Render", icon="RENDER_ANIMATION")
         op.preset, op.count, op.seed, op.directory = s.preset, s.count, s.dataset_seed, s.output_dir
         op.width, op.height, op.samples = s.dataset_width, s.dataset_height, s.dataset_samples
         op.clip, op.body = (s.mocap_path, s.body) if s.use_mocap else ("", "")
         if state.status:
-            col.label(text=f"Last run: {state.status}")
+            col.label(text=f"Last: {state.status}")
 
 
 class EstimatePanel(_PoseSynthPanel, bpy.types.Panel):
-    """Estimate: run estimator A or B on an image or the last render; import an estimate file (optionally
-    retargeted onto a body template)."""
+    """Estimate: run estimator A or B on an image, a folder, a video or the last render; import an estimate or
+    sequence file (optionally retargeted onto a body template)."""
 
     bl_idname = "POSESYNTH_PT_estimate"
     bl_label = "Estimate"
 
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
-        col = self.layout.column()
-        col.prop(s, "use_last_render")
+        col = self.column()
+        col.prop(s, "use_last_render", text="Last render")
         if not s.use_last_render:
-            col.prop(s, "image_path")
-        col.prop(s, "estimator")
-        row = col.row(align=True)
-        row.prop(s, "estimate_onto_body")
+            col.prop(s, "image_path", text="Input")
+        col.prop(s, "estimator", text="")
+        col.prop(s, "estimate_onto_body", text="Onto body")
         if s.estimate_onto_body:
-            row.prop(s, "estimate_body", text="")
-        op = col.operator("posesynth.estimate_image", icon="PLAY")
+            col.prop(s, "estimate_body", text="Body")
+        op = col.operator("posesynth.estimate_image", text="Run", icon="PLAY")
         op.image, op.use_last_render, op.estimator = s.image_path, s.use_last_render, s.estimator
         op.onto_body, op.body = s.estimate_onto_body, s.estimate_body
-        op = col.operator("posesynth.import_estimate", text="Import estimate", icon="IMPORT")
+        op = col.operator("posesynth.import_estimate", text="Import", icon="IMPORT")
         op.filepath, op.onto_body, op.body = s.estimate_path, s.estimate_onto_body, s.estimate_body
         if s.estimate_path:
-            col.label(text=f"Estimate: {bpy.path.basename(s.estimate_path)}", icon="FILE")
+            col.label(text=f"File: {bpy.path.basename(s.estimate_path)}", icon="FILE")
 
 
 def menu_import(self: bpy.types.Menu, context: bpy.types.Context) -> None:

@@ -23,9 +23,9 @@ CAMERA_MODEL_ITEMS = [
     ("FISHEYE", "Fisheye", "Kannala-Brandt fisheye (paper B: f, k1, k2)"),
 ]
 PRESET_ITEMS = [
-    ("external_pinhole", "External pinhole", "Third-person pinhole views (datagen/dataset/presets)"),
-    ("external_fisheye", "External fisheye", "Third-person Kannala-Brandt fisheye views"),
-    ("egocentric_fisheye", "Egocentric fisheye", "Head-mounted fisheye looking down at the wearer"),
+    ("external_pinhole", "Pinhole", "Third-person pinhole views (datagen/dataset/presets)"),
+    ("external_fisheye", "Fisheye", "Third-person Kannala-Brandt fisheye views"),
+    ("egocentric_fisheye", "Egocentric", "Head-mounted fisheye looking down at the wearer"),
 ]
 ESTIMATOR_ITEMS = [
     ("A", "A: self-occlusion", "Paper A, monocular 3D pose with self-occlusion reasoning (pinhole images)"),
@@ -80,7 +80,9 @@ class PoseSynthSettings(bpy.types.PropertyGroup):
                             description="Render only the Mocap section's clip and body instead of the preset's",
                             default=False)
     # Estimate
-    image_path: StringProperty(name="Image", subtype="FILE_PATH", default="")
+    image_path: StringProperty(name="Image", description="An image, a folder of images or a video "
+                                "(one estimate file per image; one sequence file for a video)",
+                                subtype="FILE_PATH", default="")
     use_last_render: BoolProperty(name="Use last render", default=True,
                                   description="Estimate the last preview render instead of an image file")
     estimator: EnumProperty(name="Estimator", items=ESTIMATOR_ITEMS, default="A")

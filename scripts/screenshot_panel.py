@@ -18,7 +18,9 @@ import bpy
 REPO = Path(__file__).resolve().parent.parent
 OUT = Path(sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else REPO / "docs" / "addon_panel.png")
 sys.path.insert(0, str(REPO))
+from datagen.blender.bootstrap import ensure_dependencies  # noqa: E402
 
+ensure_dependencies()  # the project's .venv (numpy, OpenCV) on sys.path, as for every Blender entry script
 import addon  # noqa: E402
 
 addon.register()
@@ -54,8 +56,17 @@ def click_tab() -> None:
     bpy.app.timers.register(shoot, first_interval=1.5)
 
 
+#: The part of the 1600 x 1000 window the picture keeps (x0, y0, x1, y1 pixels): viewport edge, sidebar, outliner.
+CROP = (700, 0, 1600, 860)
+
+
 def shoot() -> None:
+    import cv2
+
     bpy.ops.screen.screenshot(filepath=str(OUT))
+    img = cv2.imread(str(OUT))
+    x0, y0, x1, y1 = CROP
+    cv2.imwrite(str(OUT), img[y0:y1, x0:x1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
     print(f"wrote {OUT}")
     bpy.ops.wm.quit_blender()
 

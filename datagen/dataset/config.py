@@ -15,6 +15,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from datagen.dataset.sensor_config import SENSOR_DEFAULTS, check_sensor
+
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
 
@@ -106,6 +108,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "images_dir": "",             # optional folder of background images (equirectangular or plain)
         "floor": True,                # a textured floor plane under the body
     },
+    # sensor and camera effects per sample (datagen/dataset/sensor_config.py; all off by default)
+    "sensor": dict(SENSOR_DEFAULTS),
 }
 
 
@@ -240,6 +244,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         _check_range(cfg, "lights", key, path, 0.0)
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
+    cfg["sensor"] = check_sensor(cfg.get("sensor", {}), path, ConfigError)
     return cfg
 
 

@@ -4,6 +4,7 @@ against independent oracles."""
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 
 import cv2
@@ -105,8 +106,9 @@ def test_chromatic_aberration_shifts_channel_centroids_radially_by_the_configure
 def test_jpeg_quality_lowers_psnr_monotonically_and_decodes(quality: int) -> None:
     srgb = linear_to_srgb8(cv2.GaussianBlur(_image(3, 96, 128), (0, 0), 1.5))
     psnr = [cv2.PSNR(srgb, sensor.jpeg(srgb, q)) for q in (95, 80, 60, 30, 10)]
-    assert all(a > b for a, b in zip(psnr, psnr[1:])), psnr
+    assert all(a > b for a, b in itertools.pairwise(psnr)), psnr
     ok, buf = cv2.imencode(".jpg", srgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
     np.testing.assert_array_equal(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1], sensor.jpeg(srgb, quality))
 
 
@@ -140,7 +142,8 @@ def test_sensor_config_defaults_off_presets_on_and_clear_errors() -> None:
         assert (max(ca) > 0) == (preset != "external_pinhole")
         assert draw_sensor(spec, 3, True) == draw_sensor(spec, 3, True)
     bad = {"sensor": {"jpeg_p": 1.5}}, {"sensor": {"jpeg_quality": [90, 60]}}, {"sensor": {"blur": 1}}
-    for over, msg in zip(bad, ("sensor.jpeg_p must be a probability", "low > high", "unknown key sensor.blur")):
+    msgs = ("sensor.jpeg_p must be a probability", "low > high", "unknown key sensor.blur")
+    for over, msg in zip(bad, msgs, strict=True):
         c = copy.deepcopy(DEFAULTS)
         c["sensor"].update(over["sensor"])
         with pytest.raises(ConfigError, match=msg):

@@ -24,6 +24,9 @@ Facts encoded here (checked on 3.4.1, 4.2.23 and 5.0.1 unless noted):
   then ``get_devices_for_type(TYPE)`` on 3.4, 4.2 and 5.0 (``get_devices()`` is deprecated
   from 4.x); ``compute_device_type`` only accepts the backends this build has
   (no METAL on Linux: TypeError).
+* The motion-blur shutter position is ``scene.cycles.motion_blur_position`` in 3.x and
+  ``scene.render.motion_blur_position`` from 4.x (``use_motion_blur`` and
+  ``motion_blur_shutter`` are on ``scene.render`` in all three).
 """
 
 from __future__ import annotations
@@ -195,6 +198,16 @@ def set_image_format(image_settings: Any, file_format: str, **settings: Any) -> 
     image_settings.file_format = file_format
     for name, value in settings.items():
         setattr(image_settings, name, value)
+
+
+def set_motion_blur(scene: bpy.types.Scene, enabled: bool, shutter_frames: float = 0.5,
+                    position: str = "CENTER") -> None:
+    """Cycles motion blur on or off; ``shutter_frames``: open time in frames; ``position``: CENTER |
+    START | END of the shutter relative to the current frame."""
+    scene.render.use_motion_blur = bool(enabled)
+    scene.render.motion_blur_shutter = float(shutter_frames)
+    owner = scene.render if hasattr(scene.render, "motion_blur_position") else scene.cycles
+    owner.motion_blur_position = position
 
 
 # --------------------------------------------------------------------------- render devices

@@ -55,6 +55,8 @@ class SampleScene:
     keypoint_names: list[str] = field(default_factory=list)
     keypoints_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     keypoint_source: str = "none"
+    #: index of the sample's frame in ``result`` (the retargeted window around it)
+    result_frame: int = 0
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -478,7 +480,7 @@ class SampleStage:
         self.set_floor(plan["background"])
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
         return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
-                           derived_joint_names(arm), kp_names, kp_world, kp_source)
+                           derived_joint_names(arm), kp_names, kp_world, kp_source, result_frame=frame)
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from datagen.blender.motion_blur import render_with_motion_blur, shutter_frames
 from datagen.blender.render import render_camera
 from datagen.blender.render_setup import RenderDevice, resolve_device, setup_cycles
 from datagen.blender.scene import SampleStage, camera_pose
@@ -27,6 +28,7 @@ from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
 from datagen.dataset.sampling import load_motion, plan_sample, resolve_clips, sample_clip, sample_id
 from datagen.dataset.writer import write_sample
+from datagen.render.sensor import SensorParams, apply_sensor
 
 
 def _relative_to_data(path: str) -> str:
@@ -55,9 +57,16 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
     world_to_camera = camera_pose(plan, sample)
     t_build = time.perf_counter()
     camera = stage.camera("pinhole" if isinstance(model, cameras.Pinhole) else "fisheye")
-    out = render_camera(scene, world_to_camera, model, camera=camera, persons=sample.meshes,
-                        ray_distance=bool(r["depth_ray_distance"]),
-                        passes=("rgb", "depth", "mask", "parts"), supersample=float(r["supersample"]))
+    sensor = plan.get("sensor") or {"params": {}, "shutter_s": 0.0}
+    params, shutter_s = SensorParams.from_dict(sensor["params"]), float(sensor["shutter_s"])
+    kwargs = {"camera": camera, "persons": sample.meshes, "ray_distance": bool(r["depth_ray_distance"]),
+              "passes": ("rgb", "depth", "mask", "parts"), "supersample": float(r["supersample"]),
+              "keep_linear": not params.is_neutral}
+    if shutter_s > 0:  # the beauty image blurred over the shutter, the label passes at its centre
+        out = render_with_motion_blur(scene, world_to_camera, model, armature=sample.armature, meshes=sample.meshes,
+                                      result=sample.result, frame=sample.result_frame, shutter_s=shutter_s, **kwargs)
+    else:
+        out = render_camera(scene, world_to_camera, model, **kwargs)
     t_render = time.perf_counter()
     names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
     kp_names, kp_world, kp_source = list(sample.keypoint_names), sample.keypoints_world.copy(), sample.keypoint_source
@@ -82,14 +91,16 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             joint_parts=parts.joint_part_ids(names),
             body=body,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
-                    "fps": float(result.fps)},
-            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},
+                    "fps": float(result.fps), "shutter": shutter_frames(shutter_s, result.fps), "shutter_s": shutter_s},
+            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"},
+                   "sensor": params.to_dict()},
             keypoint_names=kp_names, keypoints_world=kp_world, keypoint_source=kp_source,
         )
         ray = None
         if r["depth_ray_distance"]:
             ray = np.where(np.isfinite(out["ray_distance"]), out["ray_distance"], 0.0).astype(np.float32)
-        write_sample(out_dir, plan["id"], out["rgb"], depth, mask, label, ray_distance=ray)
+        rgb = out["rgb"] if params.is_neutral else apply_sensor(out["rgb_linear"], params, model, out["valid"])
+        write_sample(out_dir, plan["id"], rgb, depth, mask, label, ray_distance=ray)
         return time.perf_counter() - t_write
 
     return write, {"build_s": t_build - t0, "render_call_s": t_render - t_build,

@@ -26,14 +26,20 @@ clips = ["mocap/cmu_bvh_mb/02_01.bvh", "mocap/cmu_asfamc/35_01.amc", "mocap/cmu_
 """
 
 
-def small_config(tmp: Path, preset: str) -> Path:
-    """The preset with a tiny render size and three clips (one per mocap format)."""
+def small_config(tmp: Path, preset: str, sensor: str = "off") -> Path:
+    """The preset with a tiny render size and three clips (one per mocap format).
+
+    ``sensor``: ``"off"`` drops the preset's [sensor] section (the ideal camera), ``"preset"`` keeps it,
+    ``"all"`` keeps its ranges with every effect's probability 1 (motion blur included)."""
     text = (PRESET_DIR / f"{preset}.toml").read_text()
     # drop the preset's [render] section; SMALL supplies it
-    lines, skip = [], False
+    lines, skip, section = [], False, ""
     for line in text.splitlines():
         if line.startswith("["):
-            skip = line.strip() == "[render]"
+            section = line.split("]")[0].strip("[ ")
+            skip = section == "render" or (section == "sensor" and sensor == "off")
+        if section == "sensor" and sensor == "all" and line.split("=")[0].strip().endswith("_p"):
+            line = line.split("=")[0] + "= 1.0"
         if not skip:
             lines.append(line)
     path = tmp / f"{preset}_small.toml"

@@ -26,12 +26,22 @@ from tests.generate_checks import PRESETS, labels, run_checker, small_config
 # ----------------------------------------------------------------------------------------------- bpy wheels
 
 
+def _check_sensor_label(lab: dict, preset: str) -> None:
+    """Every effect on (``sensor="all"``): the label records each one and the shutter of the motion blur."""
+    s, m = lab["sensor"], lab["motion"]
+    assert s["order"][0] == "exposure" and s["jpeg_quality"] >= 60 and s["noise_gain"] > 0 and s["vignetting"] > 0
+    assert s["exposure_ev"] != 0 and s["white_balance_k"] != 6500.0
+    assert (s["chromatic_aberration_px"] > 0) == (preset != "external_pinhole")
+    assert 0.01 <= m["shutter_s"] <= 0.04 and m["shutter"] == pytest.approx(m["shutter_s"] * m["fps"])
+
+
 @pytest.mark.bpy
 @pytest.mark.parametrize("preset", PRESETS)
 def test_presets_render_in_process_and_pass_the_checker(tmp_path: Path, preset: str) -> None:
     pytest.importorskip("bpy")
     out = tmp_path / "out"
-    assert main(["--config", str(small_config(tmp_path, preset)), "--out", str(out), "--num", "2", "--seed", "3"]) == 0
+    config = small_config(tmp_path, preset, sensor="all")  # every sensor effect and motion blur on
+    assert main(["--config", str(config), "--out", str(out), "--num", "2", "--seed", "3"]) == 0
     proc = run_checker(out)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert dataset_io.verify_dataset(out) == []
@@ -41,6 +51,7 @@ def test_presets_render_in_process_and_pass_the_checker(tmp_path: Path, preset: 
         assert lab["camera"]["model"] == ("pinhole" if preset == "external_pinhole" else "kannala_brandt")
         assert lab["camera"]["rig"] == ("egocentric" if preset.startswith("ego") else "external")
         assert (np.array(lab["visibility"]) > 0).sum() >= 5  # the body is in view
+        _check_sensor_label(lab, preset)
     from pycocotools.coco import COCO
 
     from datagen.dataset.coco import export_coco
@@ -64,10 +75,12 @@ def _run_binary(config: Path, out: Path, num: int, seed: int, shard: str = "0/1"
 @pytest.mark.parametrize("preset", PRESETS)
 def test_presets_render_with_the_blender_34_binary(tmp_path: Path, preset: str) -> None:
     out = tmp_path / "out"
-    proc = _run_binary(small_config(tmp_path, preset), out, 2, 3)
+    proc = _run_binary(small_config(tmp_path, preset, sensor="all"), out, 2, 3)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     check = run_checker(out)
     assert check.returncode == 0, check.stdout + check.stderr
+    for lab in labels(out).values():
+        _check_sensor_label(lab, preset)
     assert dataset_io.read_manifest(out)["num_samples"] == 2
 
 

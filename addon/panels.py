@@ -13,12 +13,13 @@ class _PoseSynthPanel:
     bl_region_type = "UI"
     bl_category = "PoseSynth"
 
-    def column(self) -> bpy.types.UILayout:
-        """The panel's column in Blender's property-split layout (labels left, values right), so that
-        every label reads whole at the default sidebar width."""
-        self.layout.use_property_split = True
-        self.layout.use_property_decorate = False
-        return self.layout.column()
+
+def _column(layout: bpy.types.UILayout) -> bpy.types.UILayout:
+    """A panel's column in Blender's property-split layout (labels left, values right), so that every
+    label reads whole at the default sidebar width."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout.column()
 
 
 class MocapPanel(_PoseSynthPanel, bpy.types.Panel):
@@ -29,7 +30,7 @@ class MocapPanel(_PoseSynthPanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
-        col = self.column()
+        col = _column(self.layout)
         col.prop(s, "mocap_path", text="Clip")
         col.prop(s, "body")
         op = col.operator("posesynth.retarget_mocap", icon="ARMATURE_DATA")
@@ -46,7 +47,7 @@ class CameraPanel(_PoseSynthPanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
-        col = self.column()
+        col = _column(self.layout)
         col.prop(s, "camera_model", expand=True)
         sub = col.column(align=True)
         sub.prop(s, "width")
@@ -81,7 +82,7 @@ class DatasetPanel(_PoseSynthPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
         state = context.window_manager.posesynth_job
-        col = self.column()
+        col = _column(self.layout)
         col.prop(s, "preset")
         sub = col.column(align=True)
         sub.prop(s, "count")
@@ -116,7 +117,7 @@ class EstimatePanel(_PoseSynthPanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         s = context.scene.posesynth
-        col = self.column()
+        col = _column(self.layout)
         col.prop(s, "use_last_render", text="Last render")
         if not s.use_last_render:
             col.prop(s, "image_path", text="Input")

@@ -45,6 +45,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
+from datagen.blender import compat
 from datagen.blender.context import edit_mode
 from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import BodyAssetError, asset_path
@@ -348,25 +349,12 @@ def _ensure_gltf_importer() -> None:
 def _import_gltf(path: Path) -> list[bpy.types.Object]:
     """Run Blender's glTF importer on ``path``; returns the objects it created (nothing else is touched)."""
     _ensure_gltf_importer()
-    view_layer = bpy.context.view_layer
-    active = view_layer.objects.active
-    if active is not None and active.mode != "OBJECT":
-        bpy.ops.object.mode_set(mode="OBJECT")
-    before = set(bpy.data.objects)
-    selected = [o for o in view_layer.objects if o.select_get(view_layer=view_layer)]
-    available = {p.identifier for p in bpy.ops.import_scene.gltf.get_rna_type().properties}
-    options = {k: v for k, v in GLTF_IMPORT_OPTIONS.items() if k in available}
     try:
-        with _numpy_bool_alias():
-            result = bpy.ops.import_scene.gltf(filepath=str(path), **options)
+        result, new = compat.run_importer(bpy.ops.import_scene.gltf, path, GLTF_IMPORT_OPTIONS, _numpy_bool_alias)
     except RuntimeError as exc:
         raise BodyAssetError(f"{path}: Blender's glTF importer failed: {exc}") from exc
     if "FINISHED" not in result:
         raise BodyAssetError(f"{path}: Blender's glTF importer returned {result}")
-    new = [o for o in bpy.data.objects if o not in before]
-    for o in view_layer.objects:
-        o.select_set(o in selected, view_layer=view_layer)
-    view_layer.objects.active = active if active is not None and active.name in view_layer.objects else None
     return new
 
 

@@ -31,6 +31,7 @@ Facts encoded here (checked on 3.4.1, 4.2.23 and 5.0.1 unless noted):
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import bpy
@@ -270,19 +271,31 @@ def import_fbx(path: Any) -> list[bpy.types.Object]:
         addon_utils.enable("io_scene_fbx", default_set=True)
     if not hasattr(bpy.types, "IMPORT_SCENE_OT_fbx"):
         raise RuntimeError("Blender's FBX importer (add-on io_scene_fbx) is not available")
+    result, new = run_importer(bpy.ops.import_scene.fbx, path, FBX_IMPORT_OPTIONS)
+    if "FINISHED" not in result:
+        raise RuntimeError(f"the FBX importer returned {result}")
+    return new
+
+
+def run_importer(operator: Any, path: Any, options: dict[str, Any],
+                 wrap: Any = contextlib.nullcontext) -> tuple[set[str], list[bpy.types.Object]]:
+    """Run an import operator (e.g. ``bpy.ops.import_scene.gltf``) on ``path`` with those of ``options`` this
+    Blender's operator has, inside the context manager ``wrap()``, in object mode; returns its result and
+    the objects it created, and restores the selection and the active object. The operator's own
+    exceptions propagate."""
     view_layer = bpy.context.view_layer
     active = view_layer.objects.active
     if active is not None and active.mode != "OBJECT":
         bpy.ops.object.mode_set(mode="OBJECT")
     before = set(bpy.data.objects)
     selected = [o for o in view_layer.objects if o.select_get(view_layer=view_layer)]
-    available = {p.identifier for p in bpy.ops.import_scene.fbx.get_rna_type().properties}
-    result = bpy.ops.import_scene.fbx(filepath=str(path),
-                                      **{k: v for k, v in FBX_IMPORT_OPTIONS.items() if k in available})
-    if "FINISHED" not in result:
-        raise RuntimeError(f"the FBX importer returned {result}")
-    new = [o for o in bpy.data.objects if o not in before]
-    for o in view_layer.objects:
-        o.select_set(o in selected, view_layer=view_layer)
-    view_layer.objects.active = active if active is not None and active.name in view_layer.objects else None
-    return new
+    available = {p.identifier for p in operator.get_rna_type().properties}
+    try:
+        with wrap():
+            result = operator(filepath=str(path), **{k: v for k, v in options.items() if k in available})
+    finally:
+        new = [o for o in bpy.data.objects if o not in before]
+        for o in view_layer.objects:
+            o.select_set(o in selected, view_layer=view_layer)
+        view_layer.objects.active = active if active is not None and active.name in view_layer.objects else None
+    return set(result), new

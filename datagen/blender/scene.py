@@ -55,6 +55,8 @@ class SampleScene:
     keypoint_names: list[str] = field(default_factory=list)
     keypoints_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     keypoint_source: str = "none"
+    #: where the body stands in the plan's environment (:func:`datagen.blender.environment.place_body`), else None
+    placement: dict[str, Any] | None = None
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -198,14 +200,25 @@ def posed_joints(arm: bpy.types.Object, result: Retargeted) -> tuple[list[str], 
     return result.bone_map.positions(result.rig.bone_names, heads, tails)
 
 
+def _external_pose(pose: dict[str, Any], names: list[str], J: np.ndarray) -> np.ndarray:
+    """The OpenCV world-to-camera of the planned external camera ``pose`` for joints ``J`` (K, 3, world)."""
+    facing = body_facing(J[names.index("l_hip")], J[names.index("r_hip")])
+    target = J[names.index("pelvis")] + np.asarray(pose["target_offset_m"])
+    return external_camera(target, facing, pose["azimuth"], pose["elevation"], pose["distance_m"], pose["roll"])
+
+
+def _external_eye(pose: dict[str, Any], names: list[str], J: np.ndarray) -> np.ndarray:
+    """The world position (3,) of the planned external camera for joints ``J``."""
+    w2c = _external_pose(pose, names, J)
+    return -w2c[:3, :3].T @ w2c[:3, 3]
+
+
 def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
     """The OpenCV world-to-camera of the planned rig for the posed body."""
     names, J = sample.joint_names, sample.joints_world
     pose = plan["pose"]
-    facing = body_facing(J[names.index("l_hip")], J[names.index("r_hip")])
     if plan["rig"] == "external":
-        target = J[names.index("pelvis")] + np.asarray(pose["target_offset_m"])
-        return external_camera(target, facing, pose["azimuth"], pose["elevation"], pose["distance_m"], pose["roll"])
+        return _external_pose(pose, names, J)
     # egocentric: the head bone's rotation since rest turns the rest facing and up with the head
     head_bone = next(b for b, (h, _) in sample.bone_map.mapped.items() if h == "head")
     arm = sample.armature
@@ -246,6 +259,7 @@ class SampleStage:
         self.templates: dict[str, bpy.types.Object] = {}
         self.clothes_templates: dict[str, bpy.types.Object] = {}
         self.cameras: dict[str, bpy.types.Object] = {}
+        self.environments: dict[str, Any] = {}  # scene.blend entry -> datagen.blender.environment.Environment
         self._body: list[bpy.types.ID] = []
         self._lights: list[bpy.types.Object] = []
         self._build_world()
@@ -444,6 +458,27 @@ class SampleStage:
         _scale_body(arm, float(body["height_m"]))
         return arm
 
+    def _place_in_environment(self, plan: dict[str, Any], arm: bpy.types.Object, meshes: list[bpy.types.Object],
+                              names: list[str], joints: np.ndarray) -> dict[str, Any] | None:
+        """Show the plan's environment (loaded once per worker; the others and the stage's floor hidden) and move
+        the body to its collision-free placement; None (and every environment hidden) for the open world."""
+        spec = plan.get("scene")
+        key = (spec.get("file") or spec["environment"]) if spec else None
+        if spec and key not in self.environments:
+            from datagen.blender.environment import load_environment
+
+            self.environments[key] = load_environment(self.scene, spec)
+        for k, env in self.environments.items():
+            env.set_visible(k == key)
+        if not spec:
+            return None
+        from datagen.blender.environment import place_body
+
+        def eye(J: np.ndarray) -> np.ndarray | None:
+            return _external_eye(plan["pose"], names, J) if plan["rig"] == "external" else None
+
+        return place_body(self.environments[key], spec["candidates"], arm, meshes, names, joints, eye)
+
     # ----------------------------------------------------------------- a sample
 
     def build(self, plan: dict[str, Any]) -> SampleScene:
@@ -472,13 +507,17 @@ class SampleStage:
         frame = int(plan["frame"]) - start
         pose_frame(arm, result, frame)
         names, joints = posed_joints(arm, result)
+        placement = self._place_in_environment(plan, arm, meshes, names, joints)
+        if placement is not None:
+            names, joints = posed_joints(arm, result)
         skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]  # the landmarks are on the body's mesh
         kp_names, kp_world, kp_source = face_keypoints(arm, skin, bone_map)
         self.set_world(plan["background"])
         self.set_floor(plan["background"])
+        self.floor.hide_render |= placement is not None  # the environment has its own floor
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
         return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
-                           derived_joint_names(arm), kp_names, kp_world, kp_source)
+                           derived_joint_names(arm), kp_names, kp_world, kp_source, placement)
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

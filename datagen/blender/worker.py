@@ -66,6 +66,9 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             "shape": plan["body"].get("shape"), "clothes": list(plan["body"].get("clothes", [])),
             "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio, **appearance,
             "derived_joints": list(sample.derived_joints)}
+    scene = {}  # an environment (scene.blend): its name, the user's file (None: built in) and where the body stands
+    if sample.placement is not None:
+        scene["scene"] = {**sample.placement, "file": plan["scene"]["file"]}
     if "file" in plan["body"]:  # the user's character file (body.files) and the bone map used
         body.update(file=plan["body"]["file"], bone_map=sample.bone_map.name)
 
@@ -83,7 +86,8 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             body=body,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps)},
-            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},
+            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"},
+                   **scene},
             keypoint_names=kp_names, keypoints_world=kp_world, keypoint_source=kp_source,
         )
         ray = None

@@ -106,6 +106,12 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "images_dir": "",             # optional folder of background images (equirectangular or plain)
         "floor": True,                # a textured floor plane under the body
     },
+    "scene": {
+        # environment the body stands in (docs/environments.md): "" = the open world (floor + sky); a built-in
+        # name ("room", "outdoor"); a .blend file with a PoseSynthPlacementArea mesh (relative: the config's
+        # folder); or a list of these, one drawn per sample
+        "blend": "",
+    },
 }
 
 
@@ -234,6 +240,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not isinstance(m["frame_step"], int) or m["frame_step"] < 1:
         raise ConfigError(f"{path}: motion.frame_step must be a positive integer, got {m['frame_step']!r}")
     _check_body(cfg, path)
+    _check_scene(cfg, path)
     lt = cfg["lights"]
     _check_range(cfg, "lights", "count", path, 0, 16)
     for key in ("power_w", "distance_m", "colour_temperature_k", "ambient"):
@@ -277,6 +284,39 @@ def _check_body_files(b: dict[str, Any], path: str) -> None:
     for d in b["bone_map_dirs"]:
         if not Path(d).is_dir():
             raise ConfigError(f"{path}: body.bone_map_dirs: {d}: not a folder")
+
+
+def _check_scene(cfg: dict[str, Any], path: str) -> None:
+    """``scene.blend``: "", a built-in environment name, a usable .blend file, or a non-empty list of these."""
+    from datagen.dataset.environments import BUILTIN_ENVIRONMENTS, blend_names, check_blend_file
+
+    value = cfg["scene"]["blend"]
+    if not (isinstance(value, str) or (isinstance(value, list) and value
+                                       and all(isinstance(v, str) and v for v in value))):
+        raise ConfigError(f"{path}: scene.blend must be \"\", an environment name ({', '.join(BUILTIN_ENVIRONMENTS)}), "
+                          f"a .blend file or a non-empty list of these, got {value!r}")
+    _resolve_scene_paths(cfg, Path.cwd())
+    for entry in blend_names(cfg["scene"]["blend"]):
+        if entry in BUILTIN_ENVIRONMENTS:
+            continue
+        problem = check_blend_file(Path(entry))
+        if problem:
+            builtin = ", ".join(BUILTIN_ENVIRONMENTS)
+            hint = "" if entry.lower().endswith(".blend") else f" (built-in environments: {builtin})"
+            raise ConfigError(f"{path}: scene.blend: {entry}: {problem}{hint}")
+
+
+def _resolve_scene_paths(cfg: dict[str, Any], base: Path) -> None:
+    """Make the .blend entries of ``scene.blend`` absolute (relative ones against ``base``); names stay."""
+    from datagen.dataset.environments import BUILTIN_ENVIRONMENTS
+
+    def resolve(entry: Any) -> Any:
+        if not isinstance(entry, str) or not entry or entry in BUILTIN_ENVIRONMENTS:
+            return entry
+        return str((base / Path(entry).expanduser()).resolve())
+
+    value = cfg["scene"]["blend"]
+    cfg["scene"]["blend"] = [resolve(v) for v in value] if isinstance(value, list) else resolve(value)
 
 
 def _resolve_body_paths(cfg: dict[str, Any], base: Path) -> None:
@@ -349,4 +389,5 @@ def load_config(name_or_path: str | Path | None = None) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     cfg = _merge(DEFAULTS, data, str(path))
     _resolve_body_paths(cfg, path.resolve().parent)
+    _resolve_scene_paths(cfg, path.resolve().parent)
     return validate(cfg, str(path))

@@ -3,7 +3,8 @@
 Every random choice of a sample (clip, frame, body and its MakeHuman shape and clothes, camera
 intrinsics and pose, lights, background) is drawn here from the sample's own seed,
 ``sample_seed(global_seed, index)``, before anything touches Blender (the shape, the clothes and a
-user character file from their own streams of that seed, so adding them changed no other draw).
+user character file and the environment placement (``scene.blend``) from their own streams of that seed,
+so adding them changed no other draw).
 A sample is therefore the same however the work was
 sharded, resumed or spread over machines.
 """
@@ -23,6 +24,7 @@ from datagen.core.calibration import CalibrationError, fov_from_mask, limit_fov,
 from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import CameraModel, KannalaBrandt, Pinhole, from_dict
 from datagen.core.paths import data_dir
+from datagen.dataset.environments import draw_scene
 from datagen.dataset.rigs import VIEWS16
 from datagen.mocap.index import category_names, read_index, take_categories, take_id
 
@@ -279,6 +281,11 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
             raise PlanError(f"background.images_dir {bg['images_dir']!r} holds no .jpg/.png/.exr/.hdr images")
         background["image"] = str(images[int(rng.integers(len(images)))])
     body["clothes"] = draw_clothes(b, body["kind"], np.random.default_rng([seed, 2]))
+    extra = {}
+    # the environment placement: its own stream ([seed, 5]), so that the other draws stay as they were
+    scene = draw_scene(cfg.get("scene", {"blend": ""}), seed)
+    if scene is not None:
+        extra["scene"] = scene
     return {"index": index, "id": sample_id(index), "seed": seed, "clip": str(clip), "frame": frame,
             "body": body, "camera": camera, "rig": c["rig"], "pose": pose, "lights": lights,
-            "background": background, "appearance_seed": int(rng.integers(1 << 31))}
+            "background": background, "appearance_seed": int(rng.integers(1 << 31)), **extra}

@@ -83,8 +83,8 @@ class Environment:
     #: (T, 3, 3) triangles of the placement area, world metres, and their areas (m^2)
     area_triangles: np.ndarray
     area_weights: np.ndarray
-    #: per obstacle: (world-to-local 4x4, local box min (3,), local box max (3,))
-    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    #: per obstacle: (world-to-local 4x4, local box min (3,), local box max (3,), world top z)
+    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = field(default_factory=list)
     shells: list[Any] = field(default_factory=list)  # BVHTrees of objects tested by their faces
     bvh: Any = None  # BVHTree of every obstacle's faces (lines of sight)
 
@@ -102,12 +102,14 @@ class Environment:
         return (1 - r1) * A + r1 * (1 - r2) * B + r1 * r2 * C
 
     def collides(self, verts: np.ndarray, faces: np.ndarray, floor_z: float) -> bool:
-        """Whether body vertices ``verts`` (N, 3, world) higher than the floor clearance lie in an obstacle's box,
-        or the body's faces (F, 3 vertex ids) above it cut a shell's faces."""
+        """Whether body vertices ``verts`` (N, 3, world) lie in an obstacle's box (floor-flat ones, whose top is
+        within the floor clearance, excepted), or the body's faces (F, 3 vertex ids) higher than the floor
+        clearance cut a shell's faces."""
         high = verts[:, 2] > floor_z + FLOOR_CLEARANCE_M
-        pts = verts[high]
-        for inv, lo, hi in self.boxes:
-            local = pts @ inv[:3, :3].T + inv[:3, 3]
+        for inv, lo, hi, top in self.boxes:
+            if top <= floor_z + FLOOR_CLEARANCE_M:
+                continue  # the floor, a rug, a path: the feet stand on it
+            local = verts @ inv[:3, :3].T + inv[:3, 3]
             if np.any(np.all((local >= lo) & (local <= hi), axis=1)):
                 return True
         if self.shells:
@@ -124,7 +126,7 @@ class Environment:
         """Whether a camera at ``eye`` (world) is outside every box, above the floor and sees enough joints."""
         if eye[2] < floor_z + FLOOR_CLEARANCE_M:
             return False
-        for inv, lo, hi in self.boxes:
+        for inv, lo, hi, _ in self.boxes:
             local = inv[:3, :3] @ eye + inv[:3, 3]
             scale = np.linalg.norm(inv[:3, :3], axis=1)  # local units per metre along each local axis
             if np.all((local >= lo - CAMERA_MARGIN_M * scale) & (local <= hi + CAMERA_MARGIN_M * scale)):
@@ -273,7 +275,8 @@ def load_environment(scene: bpy.types.Scene, entry: dict[str, Any]) -> Environme
         if np.all((local_centre >= lo) & (local_centre <= hi)):
             env.shells.append(_bvh(*_world_triangles(obj)))
         else:
-            env.boxes.append((inv, lo, hi))
+            world = corners @ mw[:3, :3].T + mw[:3, 3]
+            env.boxes.append((inv, lo, hi, float(world[:, 2].max())))
     env.bvh = _bvh(*mesh_triangles(obstacles))
     return env
 

@@ -74,3 +74,15 @@ def mannequin_scene():  # type: ignore[no-untyped-def]
     scene.world = world
     setup_cycles(scene, samples=2, denoise=False, seed=0)
     return scene, arm
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _posesynth_cache(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """Built-in environments (scene.blend) are cached in this session's temporary folder, not the user's cache."""
+    old = os.environ.get("POSESYNTH_CACHE_DIR")
+    os.environ["POSESYNTH_CACHE_DIR"] = str(tmp_path_factory.getbasetemp() / "posesynth-cache")
+    yield
+    if old is None:
+        os.environ.pop("POSESYNTH_CACHE_DIR", None)
+    else:
+        os.environ["POSESYNTH_CACHE_DIR"] = old

@@ -32,12 +32,6 @@ blend = "room"
 """
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Built-in environments are cached in a folder of this test session, never the user's cache."""
-    monkeypatch.setenv("POSESYNTH_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "posesynth-cache"))
-
-
 def _config(tmp: Path, text: str, name: str = "env.toml") -> Path:
     path = tmp / name
     path.write_text(text)
@@ -175,9 +169,9 @@ def test_placements_are_collision_free_and_the_camera_outside_objects(tmp_path: 
             assert not np.all((local[:3] >= corners.min(0)) & (local[:3] <= corners.max(0))), \
                 f"sample {index}: the camera is inside {obj.name}"
         if placement["camera_ok"]:
-            d = pelvis - eye
+            d, dist = pelvis - eye, float(np.linalg.norm(pelvis - eye))
             hit = bpy.context.scene.ray_cast(bpy.context.evaluated_depsgraph_get(), Vector(eye.tolist()),
-                                             Vector((d / np.linalg.norm(d)).tolist()), distance=float(np.linalg.norm(d)))
+                                             Vector((d / dist).tolist()), distance=dist)
             assert not hit[0] or hit[4].name not in {o.name for o in objects}, \
                 f"sample {index}: {hit[4].name} blocks the pelvis"
         assert stage.floor.hide_render  # the environment has its own floor
@@ -253,7 +247,7 @@ def test_joints_behind_furniture_are_occluded(tmp_path: Path) -> None:
         from datagen.dataset.reader import read_depth
 
         depth = read_depth(out / lab["depth"])
-        u, v = (int(round(x)) for x in lab["joints_2d"][names.index("l_ankle")])
+        u, v = (round(x) for x in lab["joints_2d"][names.index("l_ankle")])
         assert mask[v, u] == 0 and 0 < depth[v, u] < lab["joints_3d_cam"][names.index("l_ankle")][2] - 0.5
 
 

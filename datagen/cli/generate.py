@@ -3,7 +3,8 @@
     python -m datagen --config FILE|PRESET --out DIR --num N --seed S [--shard I/N] [--backend local|ray]
     blender -b --python datagen/__main__.py -- --config ... (the same arguments, after "--")
 
-Presets: external_pinhole, external_fisheye, egocentric_fisheye (datagen/dataset/presets/*.toml).
+Presets: external_pinhole, external_fisheye, egocentric_fisheye, external_pinhole_room
+(datagen/dataset/presets/*.toml).
 Rerunning the same command after a kill completes the set; the same seed gives the same
 samples however the work is sharded. Exit status 0 on success, 2 on bad input (or, inside
 a Blender binary, when no project environment matches its Python), 1 when rendering or

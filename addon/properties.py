@@ -26,6 +26,7 @@ PRESET_ITEMS = [
     ("external_pinhole", "External pinhole", "Third-person pinhole views (datagen/dataset/presets)"),
     ("external_fisheye", "External fisheye", "Third-person Kannala-Brandt fisheye views"),
     ("egocentric_fisheye", "Egocentric fisheye", "Head-mounted fisheye looking down at the wearer"),
+    ("external_pinhole_room", "External pinhole, room", "Third-person pinhole views in a furnished room"),
 ]
 ESTIMATOR_ITEMS = [
     ("A", "A: self-occlusion", "Paper A, monocular 3D pose with self-occlusion reasoning (pinhole images)"),

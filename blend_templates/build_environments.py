@@ -6,7 +6,7 @@ Runs in Blender or with a bpy wheel::
     .venv/bin/python blend_templates/build_environments.py --out DIR [--names room]
 
 Writes ``DIR/<name>.blend`` for each name: a scene (factory settings, no camera) holding what
-:func:`datagen.blender.environment_build.build_environment` makes, linked in a collection
+:func:`datagen.blender.environment_builders.build_environment` makes, linked in a collection
 ``PoseSynthEnv_<name>``: the floor, walls or ground, furniture and lights as separate objects, and
 the mesh ``PoseSynthPlacementArea`` (faces on the floor where a body may stand, hidden in renders);
 metres, Z up, floor at z = 0 (docs/environments.md). The same every run. The generator builds and
@@ -46,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     args = parse_args(argv)
     import bpy
 
-    from datagen.blender.environment_build import build_environment
+    from datagen.blender.environment_builders import build_environment
 
     out_dir = args.out.expanduser().resolve()
     out_dir.mkdir(parents=True, exist_ok=True)

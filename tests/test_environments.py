@@ -78,7 +78,7 @@ def test_bad_scene_blend_values_are_clear_errors(tmp_path: Path) -> None:
 def _box(centre: tuple[float, float, float], size: tuple[float, float, float], heading: float, name: str) -> None:
     import bpy
 
-    from datagen.blender.environment_build import _boxes, _material
+    from datagen.blender.environment_builders import _boxes, _material
 
     coll = bpy.context.scene.collection
     mat = bpy.data.materials.get("TestGrey") or _material("TestGrey", (0.5, 0.5, 0.5), (0.4, 0.4, 0.4))

@@ -30,7 +30,7 @@ from typing import Any
 import bpy
 import numpy as np
 
-from datagen.blender.environment_build import ENVIRONMENT_VERSION, build_environment
+from datagen.blender.environment_builders import ENVIRONMENT_VERSION, build_environment
 from datagen.dataset.environments import PLACEMENT_AREA, environment_cache_dir
 
 #: Body vertices this close above the floor are not tested (feet touch the floor), metres.

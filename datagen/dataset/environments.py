@@ -2,7 +2,7 @@
 
 ``scene.blend`` of a config names the environment(s) a body stands in (docs/environments.md):
 ``""`` (the default) is PoseSynth's open world (a floor plane under a procedural sky); a
-built-in name (:data:`BUILTIN_ENVIRONMENTS`) is built by :mod:`datagen.blender.environment_build`
+built-in name (:data:`BUILTIN_ENVIRONMENTS`) is built by :mod:`datagen.blender.environment_builders`
 on first use and cached in :func:`environment_cache_dir`; anything else is a user's ``.blend``
 file, which must hold a mesh object named :data:`PLACEMENT_AREA` (flat faces on the floor where
 the body may stand; metres, Z up). A list draws one entry per sample.

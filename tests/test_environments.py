@@ -121,6 +121,31 @@ def test_build_script_with_the_wheel(tmp_path: Path) -> None:
     assert bad.returncode == 2 and "invalid choice: 'moon'" in bad.stderr
 
 
+@pytest.mark.bpy
+def test_builds_are_deterministic() -> None:
+    """Two builds of each environment have the same objects, vertices and materials."""
+    pytest.importorskip("bpy")
+    import bpy
+
+    from datagen.blender.environment import mesh_triangles
+    from datagen.blender.environment_builders import build_environment
+
+    for name in ("room", "outdoor"):
+        builds = []
+        for _ in range(2):
+            bpy.ops.wm.read_factory_settings(use_empty=True)
+            coll = build_environment(name)
+            bpy.context.scene.collection.children.link(coll)
+            objs = sorted(coll.all_objects, key=lambda o: o.name)
+            meshes = [o for o in objs if o.type == "MESH"]
+            verts, tris = mesh_triangles(meshes)
+            builds.append(([o.name for o in objs], verts, tris, [m.active_material.name for m in meshes]))
+        (n1, v1, t1, m1), (n2, v2, t2, m2) = builds
+        assert n1 == n2 and m1 == m2 and np.array_equal(t1, t2) and np.array_equal(v1, v2)
+        assert PLACEMENT_AREA in n1 and len(n1) > 20
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
 def _world_bvh(obj: object) -> object:
     from mathutils.bvhtree import BVHTree
 

@@ -31,7 +31,7 @@ def _check_sensor_label(lab: dict, preset: str) -> None:
     s, m = lab["sensor"], lab["motion"]
     assert s["order"][0] == "exposure" and s["jpeg_quality"] >= 60 and s["noise_gain"] > 0 and s["vignetting"] > 0
     assert s["exposure_ev"] != 0 and s["white_balance_k"] != 6500.0
-    assert (s["chromatic_aberration_px"] > 0) == (preset != "external_pinhole")
+    assert (s["chromatic_aberration_px"] > 0) == (not preset.startswith("external_pinhole"))
     assert 0.01 <= m["shutter_s"] <= 0.04 and m["shutter"] == pytest.approx(m["shutter_s"] * m["fps"])
 
 

@@ -2,7 +2,8 @@
 
 Everything random was drawn in the plan; this module only turns it into Blender data:
 a body (posed at the planned frame of the retargeted clip), its appearance, lights,
-a world background (procedural noise or an image), a floor, and the camera pose.
+a world (procedural noise or an HDRI: :mod:`datagen.blender.worlds`), a floor, occluders
+(:mod:`datagen.blender.occluders`), and the camera pose.
 Frames: world = Blender world (metres, Z up); cameras as OpenCV world-to-camera 4x4.
 """
 
@@ -24,6 +25,7 @@ from datagen.blender.clothes import texture_material
 from datagen.blender.landmarks import face_keypoints
 from datagen.blender.render_passes import face_majority, split_materials_by_part
 from datagen.blender.retarget import read_rig
+from datagen.blender.worlds import WorldNodes
 from datagen.bodies.bone_map import BONE_MAP_PROP, BoneMap, body_bone_map, derived_joint_names, load_bone_map
 from datagen.dataset import parts
 from datagen.dataset.rigs import body_facing, egocentric_camera, external_camera
@@ -55,6 +57,8 @@ class SampleScene:
     keypoint_names: list[str] = field(default_factory=list)
     keypoints_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     keypoint_source: str = "none"
+    #: the world as set (:meth:`datagen.blender.worlds.WorldNodes.set`: kind, HDRI name, path, rotation, strength)
+    world: dict[str, Any] = field(default_factory=dict)
 
 
 def _scale_body(arm: bpy.types.Object, height_m: float) -> None:
@@ -223,8 +227,6 @@ def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
 
 #: Collection (not linked to any scene) holding the asset bodies a stage copies per sample.
 TEMPLATE_COLLECTION = "PoseSynthBodyTemplates"
-#: World importance map resolution for image backgrounds (procedural worlds get none: see docs/rendering.md).
-IMAGE_WORLD_MAP_RESOLUTION = 256
 
 
 class SampleStage:
@@ -248,24 +250,11 @@ class SampleStage:
         self.cameras: dict[str, bpy.types.Object] = {}
         self._body: list[bpy.types.ID] = []
         self._lights: list[bpy.types.Object] = []
-        self._build_world()
+        self._occluders: list[bpy.types.ID] = []
+        self.worlds = WorldNodes(self.scene)
         self._build_floor()
 
     # ----------------------------------------------------------------- persistent parts
-
-    def _build_world(self) -> None:
-        world = bpy.data.worlds.new("PoseSynthWorld")
-        self.scene.world = world
-        compat.ensure_world_nodes(world)
-        nt = world.node_tree
-        nt.nodes.clear()
-        self._world_out = nt.nodes.new("ShaderNodeOutputWorld")
-        self._world_bg = nt.nodes.new("ShaderNodeBackground")
-        nt.links.new(self._world_bg.outputs["Background"], self._world_out.inputs["Surface"])
-        self._world_noise = nt.nodes.new("ShaderNodeTexNoise")
-        self._world_ramp = nt.nodes.new("ShaderNodeValToRGB")
-        nt.links.new(self._world_noise.outputs["Fac"], self._world_ramp.inputs["Fac"])
-        self._world_env = nt.nodes.new("ShaderNodeTexEnvironment")
 
     def _build_floor(self) -> None:
         size = 15.0
@@ -291,27 +280,24 @@ class SampleStage:
             self.cameras[kind] = new_camera(self.scene, f"PoseSynth{kind.capitalize()}")
         return self.cameras[kind]
 
-    def set_world(self, background: dict[str, Any]) -> None:
-        """The planned background: an image (equirectangular or plain) or procedural noise."""
-        world = self.scene.world
-        nt = world.node_tree
-        for link in list(self._world_bg.inputs["Color"].links):
-            nt.links.remove(link)
-        self._world_bg.inputs["Strength"].default_value = float(background["ambient"])
-        if background.get("image"):
-            self._world_env.image = bpy.data.images.load(background["image"], check_existing=True)
-            nt.links.new(self._world_env.outputs["Color"], self._world_bg.inputs["Color"])
-            world.cycles.sampling_method = "MANUAL"
-            world.cycles.sample_map_resolution = IMAGE_WORLD_MAP_RESOLUTION
-            return
-        self._world_env.image = None
-        # a smooth procedural background needs no importance map (measured: no loss, ~1 s per render saved)
-        world.cycles.sampling_method = "NONE"
-        self._world_noise.inputs["Scale"].default_value = float(background["noise_scale"])
-        h, s, v = background["hue"], background["saturation"], background["value"]
-        self._world_ramp.color_ramp.elements[0].color = (*colorsys.hsv_to_rgb(h, s, v * 0.4), 1.0)
-        self._world_ramp.color_ramp.elements[1].color = (*colorsys.hsv_to_rgb((h + 0.1) % 1.0, s, v), 1.0)
-        nt.links.new(self._world_ramp.outputs["Color"], self._world_bg.inputs["Color"])
+    def set_world(self, background: dict[str, Any], world: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The planned world (:mod:`datagen.blender.worlds`); returns what the label records."""
+        return self.worlds.set(background, world)
+
+    def set_occluders(self, occluders: list[dict[str, Any]], world_to_camera: np.ndarray,
+                      pelvis_world: np.ndarray) -> list[dict[str, Any]]:
+        """Replace the previous sample's occluders by the planned ones (:mod:`datagen.blender.occluders`)."""
+        from datagen.blender.occluders import place_occluders
+
+        self.clear_occluders()
+        self._occluders, info = place_occluders(self.scene, occluders, world_to_camera, pelvis_world)
+        return info
+
+    def clear_occluders(self) -> None:
+        """Remove the occluders (objects, meshes, materials) of the previous sample."""
+        if self._occluders:
+            bpy.data.batch_remove(self._occluders)
+            self._occluders = []
 
     def set_floor(self, background: dict[str, Any]) -> None:
         """Show the floor (or not) with the planned colours and checker scale."""
@@ -447,7 +433,9 @@ class SampleStage:
     # ----------------------------------------------------------------- a sample
 
     def build(self, plan: dict[str, Any]) -> SampleScene:
-        """The scene of ``plan``: the posed, dressed body, lights, world and floor."""
+        """The scene of ``plan``: the posed, dressed body, lights, world and floor (the occluders need the
+        camera pose: :meth:`set_occluders`)."""
+        self.clear_occluders()
         self.clear_body()
         arm = self._new_body(plan["body"])
         meshes = _meshes(arm)
@@ -474,11 +462,11 @@ class SampleStage:
         names, joints = posed_joints(arm, result)
         skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]  # the landmarks are on the body's mesh
         kp_names, kp_world, kp_source = face_keypoints(arm, skin, bone_map)
-        self.set_world(plan["background"])
+        world = self.set_world(plan["background"], plan.get("world"))
         self.set_floor(plan["background"])
         self.set_lights(plan["lights"], joints[names.index("pelvis")])
         return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
-                           derived_joint_names(arm), kp_names, kp_world, kp_source)
+                           derived_joint_names(arm), kp_names, kp_world, kp_source, world)
 
 
 def build_sample_scene(plan: dict[str, Any]) -> SampleScene:

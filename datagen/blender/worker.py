@@ -27,6 +27,7 @@ from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
 from datagen.dataset.sampling import load_motion, plan_sample, resolve_clips, sample_clip, sample_id
 from datagen.dataset.writer import write_sample
+from datagen.render.backplate import composite_over, fit_photo, read_photo
 
 
 def _relative_to_data(path: str) -> str:
@@ -49,15 +50,24 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
     sample = stage.build(plan)
     scene = sample.scene
     r = cfg["render"]
+    backplate = (plan.get("world") or {}).get("backplate")
     setup_cycles(scene, samples=int(r["samples"]), denoise=bool(r["denoise"]), seed=int(plan["seed"] % (1 << 31)),
-                 device=device, **DATASET_RENDER_SETTINGS)
+                 device=device, film_transparent=backplate is not None, **DATASET_RENDER_SETTINGS)
     model = cameras.from_dict(plan["camera"])
     world_to_camera = camera_pose(plan, sample)
+    occluders = stage.set_occluders(plan.get("occluders", []), world_to_camera,
+                                    sample.joints_world[sample.joint_names.index("pelvis")])
     t_build = time.perf_counter()
     camera = stage.camera("pinhole" if isinstance(model, cameras.Pinhole) else "fisheye")
     out = render_camera(scene, world_to_camera, model, camera=camera, persons=sample.meshes,
-                        ray_distance=bool(r["depth_ray_distance"]),
+                        ray_distance=bool(r["depth_ray_distance"]), keep_linear=backplate is not None,
                         passes=("rgb", "depth", "mask", "parts"), supersample=float(r["supersample"]))
+    scene_label = {"world": dict(sample.world), "floor": bool(plan["background"]["floor"]),
+                   "occluders": {"count": len(occluders), "items": occluders}}
+    if backplate is not None:  # the render over the photo, in linear light (datagen.render.backplate)
+        photo = fit_photo(read_photo(backplate["image"]), model.width, model.height, backplate["crop"])
+        out["rgb"], _ = composite_over(out.pop("rgb_linear"), out["alpha"], photo, out.get("valid"))
+        scene_label["world"]["backplate"] = {"image": str(backplate["image"]), "crop": list(backplate["crop"])}
     t_render = time.perf_counter()
     names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
     kp_names, kp_world, kp_source = list(sample.keypoint_names), sample.keypoints_world.copy(), sample.keypoint_source
@@ -83,7 +93,8 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             body=body,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps)},
-            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"}},
+            extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"},
+                   "scene": scene_label},
             keypoint_names=kp_names, keypoints_world=kp_world, keypoint_source=kp_source,
         )
         ray = None

@@ -103,8 +103,25 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "ambient": [0.05, 0.4],       # world background strength
     },
     "background": {
-        "images_dir": "",             # optional folder of background images (equirectangular or plain)
-        "floor": True,                # a textured floor plane under the body
+        "images_dir": "",             # folder of backplate photos (.jpg/.png) for world kind "backplate"
+        "floor": True,                # a textured floor plane under the body (never under a backplate)
+    },
+    "world": {                        # docs/dataset.md "Worlds and occluders"
+        # weights of the world kinds drawn per sample: procedural (noise texture), hdri (seen and lighting),
+        # hdri_procedural (HDRI lighting, noise seen), backplate (a photo of background.images_dir behind the
+        # body, HDRI lighting; external rigs only, dropped without images_dir)
+        "kinds": {"procedural": 1.0},
+        "hdri_dirs": [],              # folders of equirectangular .exr/.hdr; [] = the eight Blender ships
+        "hdri_rotation_deg": [0.0, 360.0],  # about world Z
+        "hdri_strength": [0.5, 1.5],  # HDRI background strength
+    },
+    "occluders": {                    # random objects between the camera and the body (external rigs only)
+        "p": 0.0,                     # probability that a sample has any
+        "count": [1, 2],
+        "shapes": ["box", "cylinder", "sphere"],
+        "size_m": [0.2, 1.0],         # edges / diameters / heights before fitting between camera and body
+        "along": [0.35, 0.7],         # centre at this fraction of the pelvis's camera z
+        "offset_m": [0.35, 0.5],      # [max |x|, max |y|] camera-frame offset from the camera-pelvis line
     },
 }
 
@@ -240,7 +257,46 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
         _check_range(cfg, "lights", key, path, 0.0)
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
+    _check_world(cfg, path)
     return cfg
+
+
+def _check_world(cfg: dict[str, Any], path: str) -> None:
+    """``[world]`` (kind weights, HDRI folders, rotation and strength ranges) and ``[occluders]``."""
+    from datagen.dataset.scene_plan import OCCLUDER_SHAPES, WORLD_KINDS
+
+    w, o = cfg["world"], cfg["occluders"]
+    kinds = w["kinds"]
+    if (not isinstance(kinds, dict) or not kinds or any(k not in WORLD_KINDS for k in kinds)
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in kinds.values())
+            or sum(kinds.values()) <= 0):
+        raise ConfigError(f"{path}: world.kinds must be a table of non-negative weights (not all 0) of "
+                          f"{', '.join(WORLD_KINDS)}, got {kinds!r}")
+    if not isinstance(w["hdri_dirs"], list) or not all(isinstance(d, str) and d for d in w["hdri_dirs"]):
+        raise ConfigError(f"{path}: world.hdri_dirs must be a list of folders, got {w['hdri_dirs']!r}")
+    for d in w["hdri_dirs"]:
+        if not Path(d).expanduser().is_dir():
+            raise ConfigError(f"{path}: world.hdri_dirs: {d}: not a folder")
+    _check_range(cfg, "world", "hdri_rotation_deg", path, -360.0, 720.0)
+    _check_range(cfg, "world", "hdri_strength", path, 0.0)
+    bg = cfg["background"]["images_dir"]
+    if bg and not Path(bg).expanduser().is_dir():
+        raise ConfigError(f"{path}: background.images_dir: {bg}: not a folder")
+    p = o["p"]
+    if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+        raise ConfigError(f"{path}: occluders.p must be a probability in [0, 1], got {p!r}")
+    _check_range(cfg, "occluders", "count", path, 1, 8)
+    if not all(isinstance(v, int) for v in o["count"]):
+        raise ConfigError(f"{path}: occluders.count must be integers, got {o['count']!r}")
+    if not isinstance(o["shapes"], list) or not o["shapes"] or any(s not in OCCLUDER_SHAPES for s in o["shapes"]):
+        raise ConfigError(f"{path}: occluders.shapes must be a non-empty list from {', '.join(OCCLUDER_SHAPES)}, "
+                          f"got {o['shapes']!r}")
+    _check_range(cfg, "occluders", "size_m", path, 0.01, 5.0)
+    _check_range(cfg, "occluders", "along", path, 0.05, 0.95)
+    off = o["offset_m"]
+    if (not isinstance(off, list) or len(off) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 5 for v in off)):
+        raise ConfigError(f"{path}: occluders.offset_m must be [max |x|, max |y|] in metres (0-5), got {off!r}")
 
 
 def _check_body(cfg: dict[str, Any], path: str) -> None:

@@ -3,7 +3,8 @@
 Every random choice of a sample (clip, frame, body and its MakeHuman shape and clothes, camera
 intrinsics and pose, lights, background) is drawn here from the sample's own seed,
 ``sample_seed(global_seed, index)``, before anything touches Blender (the shape, the clothes and a
-user character file from their own streams of that seed, so adding them changed no other draw).
+user character file from their own streams of that seed, so adding them changed no other draw; the world
+kind, HDRI, backplate and occluders from streams 4 and 5, :mod:`datagen.dataset.scene_plan`).
 A sample is therefore the same however the work was
 sharded, resumed or spread over machines.
 """
@@ -24,6 +25,7 @@ from datagen.core.camera_samplers import FisheyeSampler
 from datagen.core.cameras import CameraModel, KannalaBrandt, Pinhole, from_dict
 from datagen.core.paths import data_dir
 from datagen.dataset.rigs import VIEWS16
+from datagen.dataset.scene_plan import ScenePlanError, plan_occluders, plan_world
 from datagen.mocap.index import category_names, read_index, take_categories, take_id
 
 
@@ -272,13 +274,15 @@ def plan_sample(cfg: dict[str, Any], clips: list[Path], global_seed: int, index:
     background: dict[str, Any] = {"ambient": _uniform(rng, lt["ambient"]), "floor": bool(bg["floor"]),
                                   "hue": float(rng.uniform()), "saturation": float(rng.uniform(0.0, 0.5)),
                                   "value": float(rng.uniform(0.2, 0.9)), "noise_scale": float(rng.uniform(2, 20))}
-    if bg["images_dir"]:
-        images = sorted(p for p in Path(bg["images_dir"]).expanduser().glob("*")
-                        if p.suffix.lower() in (".jpg", ".jpeg", ".png", ".exr", ".hdr"))
-        if not images:
-            raise PlanError(f"background.images_dir {bg['images_dir']!r} holds no .jpg/.png/.exr/.hdr images")
-        background["image"] = str(images[int(rng.integers(len(images)))])
     body["clothes"] = draw_clothes(b, body["kind"], np.random.default_rng([seed, 2]))
+    try:  # the world and the occluders: streams 4 and 5 of the seed (the draws above stay as they were)
+        world = plan_world(cfg, np.random.default_rng([seed, 4]))
+        occluders = plan_occluders(cfg, np.random.default_rng([seed, 5]))
+    except ScenePlanError as exc:
+        raise PlanError(str(exc)) from None
+    if world["kind"] == "backplate":
+        background["floor"] = False  # the photo shows its own ground (docs/dataset.md "Worlds and occluders")
     return {"index": index, "id": sample_id(index), "seed": seed, "clip": str(clip), "frame": frame,
             "body": body, "camera": camera, "rig": c["rig"], "pose": pose, "lights": lights,
-            "background": background, "appearance_seed": int(rng.integers(1 << 31))}
+            "background": background, "world": world, "occluders": occluders,
+            "appearance_seed": int(rng.integers(1 << 31))}

@@ -11,7 +11,7 @@ from datagen.core.paths import REPO_ROOT
 from datagen.dataset.config import PRESET_DIR
 
 CHECKER = REPO_ROOT.parent / "shared" / "tools" / "check_dataset.py"
-PRESETS = ("external_pinhole", "external_fisheye", "egocentric_fisheye")
+PRESETS = ("external_pinhole", "external_fisheye", "egocentric_fisheye", "external_pinhole_plain")
 
 SMALL = """
 [render]

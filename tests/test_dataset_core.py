@@ -145,15 +145,11 @@ def test_make_label_is_consistent() -> None:
     assert label["depth_definition"] == "camera_z"
 
 
-def test_calibration_camera_and_background_images_are_planned(tmp_path: Path) -> None:
+def test_calibration_camera_is_planned(tmp_path: Path) -> None:
     cfg = load_config("egocentric_fisheye")
     cfg["camera"].update(model="calibration", calibration="fisheye/opencv_equidistant/tum_vi_kalibr_imucam_chain.yaml")
-    for name in ("b.jpg", "a.png", "notes.txt"):
-        (tmp_path / name).write_bytes(b"x")
-    cfg["background"]["images_dir"] = str(tmp_path)
     clips = resolve_clips(cfg)
-    plans = [plan_sample(cfg, clips, 0, i) for i in range(8)]
-    cam = cameras.from_dict(plans[0]["camera"])
+    cam = cameras.from_dict(plan_sample(cfg, clips, 0, 0)["camera"])
     # TUM-VI cam0 at its own size by default, imaging out to its corners (capped at 220 degrees)
     assert cam.model == "kannala_brandt" and (cam.width, cam.height) == (512, 512)
     assert cam.fx == 190.97847715128717 and cam.k[0] == 0.0034823894022493434
@@ -183,8 +179,10 @@ def test_calibration_camera_and_background_images_are_planned(tmp_path: Path) ->
     with pytest.raises(PlanError, match=r"camera\.calibration_mask .*no_such_mask\.png"):
         plan_sample(cfg, clips, 0, 0)
     cfg["camera"]["calibration_mask"] = ""
-    assert {Path(p["background"]["image"]).name for p in plans} <= {"a.png", "b.jpg"}
-    cfg["background"]["images_dir"] = str(tmp_path / "none")
+    # backplates (background.images_dir) are for external rigs: tests/test_worlds.py
+    cfg["camera"]["rig"] = "external"
+    cfg["world"]["kinds"] = {"backplate": 1.0}
+    cfg["background"]["images_dir"] = str(tmp_path)
     with pytest.raises(PlanError, match="holds no"):
         plan_sample(cfg, clips, 0, 0)
 

@@ -38,7 +38,8 @@ def test_presets_render_in_process_and_pass_the_checker(tmp_path: Path, preset: 
     labs = labels(out)
     assert len(labs) == 2
     for lab in labs.values():
-        assert lab["camera"]["model"] == ("pinhole" if preset == "external_pinhole" else "kannala_brandt")
+        assert lab["camera"]["model"] == ("pinhole" if preset.startswith("external_pinhole") else "kannala_brandt")
+        assert lab["scene"]["world"]["kind"] in ("procedural", "hdri", "hdri_procedural")
         assert lab["camera"]["rig"] == ("egocentric" if preset.startswith("ego") else "external")
         assert (np.array(lab["visibility"]) > 0).sum() >= 5  # the body is in view
     from pycocotools.coco import COCO

@@ -70,6 +70,9 @@ def test_presets_render_with_the_blender_34_binary(tmp_path: Path, preset: str) 
     check = run_checker(out)
     assert check.returncode == 0, check.stdout + check.stderr
     assert dataset_io.read_manifest(out)["num_samples"] == 2
+    for lab in labels(out).values():  # Blender 3.4's own bundled HDRIs
+        hdri = lab["scene"]["world"]["hdri"]
+        assert hdri is None or Path(hdri["path"]).is_file()
 
 
 @pytest.mark.blender_binary

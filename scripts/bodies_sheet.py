@@ -50,7 +50,7 @@ def _plans(n: int, seed: int, kinds: list[str]) -> list[dict[str, Any]]:
     from datagen.dataset.config import load_config
     from datagen.dataset.sampling import plan_sample, resolve_clips
 
-    cfg = load_config("external_pinhole")
+    cfg = load_config("external_pinhole_plain")  # the external_pinhole draws, with the procedural world
     cfg["body"]["kinds"] = kinds
     clips = resolve_clips(cfg)
     return [plan_sample(cfg, clips, seed, i) for i in range(n)]

@@ -61,6 +61,13 @@ def test_backplates_are_planned_from_images_dir_and_configs_are_checked(tmp_path
     assert {Path(p["world"]["backplate"]["image"]).name for p in plans} == {"a.png", "b.jpg"}
     assert all(p["world"]["kind"] == "backplate" and not p["background"]["floor"] and p["world"]["hdri"]
                for p in plans)
+    hdris = tmp_path / "hdris"
+    hdris.mkdir()
+    for name in ("b.hdr", "a.exr", "c.jpg"):
+        (hdris / name).write_bytes(b"x")
+    cfg["world"].update(hdri_dirs=[str(hdris)], kinds={"hdri": 1.0})
+    names = {plan_sample(cfg, clips, 1, i)["world"]["hdri"]["name"] for i in range(8)}
+    assert names == {str(hdris / "a.exr"), str(hdris / "b.hdr")}  # a user folder: its files' paths
     for bad, match in (("[world]\nkinds = { sky = 1.0 }\n", "world.kinds"),
                        ("[world]\nhdri_dirs = ['/no/such/dir']\n", "hdri_dirs"),
                        ("[occluders]\np = 1.5\n", "occluders.p"),

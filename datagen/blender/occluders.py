@@ -2,7 +2,8 @@
 
 :func:`datagen.dataset.scene_plan.plan_occluders` draws them; here each becomes a mesh (box, cylinder or
 UV sphere) with its own Principled material, placed from the camera pose and the posed pelvis
-(:func:`datagen.dataset.scene_plan.occluder_placement`, OpenCV camera frame). They are not the person:
+(:func:`datagen.dataset.scene_plan.occluder_placement`, OpenCV camera frame), raised to stand on the floor
+plane (z = 0) where they would reach below it. They are not the person:
 ``pass_index`` 0, so mask 0 and part 0 where they show, while the depth pass holds their surface and
 the visibility of every joint they hide is 1 (:func:`datagen.dataset.labels.visibility`).
 """
@@ -63,6 +64,9 @@ def place_occluders(scene: bpy.types.Scene, occluders: list[dict[str, Any]], wor
             continue
         centre_cam, size = placed
         centre = transform_points(camera_to_world, centre_cam[None])[0]
+        if centre[2] < 0.5 * size[2]:  # never through the floor (z = 0): raised to stand on it
+            centre[2] = 0.5 * size[2]
+            centre_cam = transform_points(world_to_camera, centre[None])[0]
         mesh = _mesh(f"PoseSynthOccluder{i}", spec["shape"])
         mat = _material(f"PoseSynthOccluder{i}", spec["colour"], spec["roughness"])
         mesh.materials.append(mat)

@@ -39,7 +39,9 @@ def test_world_and_occluder_plans_are_deterministic_and_leave_the_other_draws(tm
     assert 5 <= sum(bool(p["occluders"]) for p in plans) <= 35  # p = 0.3
     for p in plans:
         q = plan_sample(plain, clips, 7, p["index"])
-        assert q["world"] == {"kind": "procedural", "hdri": None, "backplate": None} and q["occluders"] == []
+        assert q["world"] == {"kind": "procedural", "hdri": None, "backplate": None, "light_scale": 1.0}
+        assert q["occluders"] == []
+        assert p["world"]["light_scale"] == (1.0 if p["world"]["kind"] == "procedural" else 0.35)
         strip = {k: v for k, v in p.items() if k not in ("world", "occluders")}
         assert strip == {k: v for k, v in q.items() if k not in ("world", "occluders")}
     ego = load_config(small_config(tmp_path, "egocentric_fisheye"))

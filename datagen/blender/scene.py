@@ -464,7 +464,9 @@ class SampleStage:
         kp_names, kp_world, kp_source = face_keypoints(arm, skin, bone_map)
         world = self.set_world(plan["background"], plan.get("world"))
         self.set_floor(plan["background"])
-        self.set_lights(plan["lights"], joints[names.index("pelvis")])
+        scale = float((plan.get("world") or {}).get("light_scale", 1.0))  # dimmer beside an HDRI
+        self.set_lights([{**light, "power_w": light["power_w"] * scale} for light in plan["lights"]],
+                        joints[names.index("pelvis")])
         return SampleScene(self.scene, arm, meshes, bone_map, result, int(plan["frame"]), names, joints, appearance,
                            derived_joint_names(arm), kp_names, kp_world, kp_source, world)
 

@@ -79,7 +79,7 @@ class WorldNodes:
     def set(self, background: dict[str, Any], world: dict[str, Any] | None) -> dict[str, Any]:
         """Apply the planned ``background`` (procedural colours, ambient strength) and ``world`` (None: a plan
         from before worlds, procedural). Returns what the label records: ``{"kind", "hdri": {"name",
-        "path", "rotation_deg", "strength"} | None}``."""
+        "path", "rotation_deg", "strength"} | None, "light_scale"}``."""
         import math
 
         world = world or {"kind": "procedural", "hdri": None}
@@ -95,7 +95,7 @@ class WorldNodes:
             self._output(self.bg.outputs["Background"])
             # a smooth procedural background needs no importance map (measured: no loss, ~1 s per render saved)
             cycles.sampling_method = "NONE"
-            return {"kind": kind, "hdri": None}
+            return {"kind": kind, "hdri": None, "light_scale": float(world.get("light_scale", 1.0))}
         spec = world["hdri"]
         path = hdri_path(spec["name"])
         if not path.is_file():
@@ -108,4 +108,5 @@ class WorldNodes:
         cycles.sample_map_resolution = HDRI_MAP_RESOLUTION
         return {"kind": kind, "hdri": {"name": Path(spec["name"]).stem, "path": str(path),
                                        "rotation_deg": math.degrees(float(spec["rotation"])),
-                                       "strength": float(spec["strength"])}}
+                                       "strength": float(spec["strength"])},
+                "light_scale": float(world.get("light_scale", 1.0))}

@@ -114,6 +114,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "hdri_dirs": [],              # folders of equirectangular .exr/.hdr; [] = the eight Blender ships
         "hdri_rotation_deg": [0.0, 360.0],  # about world Z
         "hdri_strength": [0.5, 1.5],  # HDRI background strength
+        "hdri_light_scale": 1.0,      # the point lights' power (lights.power_w) times this where an HDRI lights
     },
     "occluders": {                    # random objects between the camera and the body (external rigs only)
         "p": 0.0,                     # probability that a sample has any
@@ -279,6 +280,9 @@ def _check_world(cfg: dict[str, Any], path: str) -> None:
             raise ConfigError(f"{path}: world.hdri_dirs: {d}: not a folder")
     _check_range(cfg, "world", "hdri_rotation_deg", path, -360.0, 720.0)
     _check_range(cfg, "world", "hdri_strength", path, 0.0)
+    scale = w["hdri_light_scale"]
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 <= scale <= 10.0:
+        raise ConfigError(f"{path}: world.hdri_light_scale must be a number in [0, 10], got {scale!r}")
     bg = cfg["background"]["images_dir"]
     if bg and not Path(bg).expanduser().is_dir():
         raise ConfigError(f"{path}: background.images_dir: {bg}: not a folder")

@@ -77,8 +77,9 @@ def world_weights(world_cfg: dict[str, Any], rig: str, images_dir: str) -> dict[
 
 def plan_world(cfg: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     """The world of one sample: ``{"kind", "hdri": {"name", "rotation", "strength"} | None, "backplate":
-    {"image", "crop"} | None}`` (rotation in radians about world Z; ``crop``: where the photo's
-    cover-fit crop sits, fractions in [0, 1] of the slack in x and y)."""
+    {"image", "crop"} | None, "light_scale"}`` (rotation in radians about world Z; ``crop``: where the
+    photo's cover-fit crop sits, fractions in [0, 1] of the slack in x and y; ``light_scale``: factor on
+    the point lights' power, ``world.hdri_light_scale`` where an HDRI lights, else 1)."""
     w, rig, images_dir = cfg["world"], cfg["camera"]["rig"], cfg["background"]["images_dir"]
     weights = world_weights(w, rig, images_dir)
     kinds = sorted(weights)  # a fixed order whatever the TOML's
@@ -93,7 +94,8 @@ def plan_world(cfg: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     if kind == "backplate":
         photos = list_photos(images_dir)
         backplate = {"image": photos[int(rng.integers(len(photos)))], "crop": rng.uniform(0, 1, 2).tolist()}
-    return {"kind": kind, "hdri": hdri, "backplate": backplate}
+    light_scale = 1.0 if kind == "procedural" else float(w["hdri_light_scale"])
+    return {"kind": kind, "hdri": hdri, "backplate": backplate, "light_scale": light_scale}
 
 
 def plan_occluders(cfg: dict[str, Any], rng: np.random.Generator) -> list[dict[str, Any]]:

@@ -49,6 +49,7 @@ def test_presets_render_in_process_and_pass_the_checker(tmp_path: Path, preset: 
     assert len(labs) == 2
     for lab in labs.values():
         assert lab["camera"]["model"] == ("pinhole" if preset.startswith("external_pinhole") else "kannala_brandt")
+        assert lab["scene"]["world"]["kind"] in ("procedural", "hdri", "hdri_procedural")
         assert lab["camera"]["rig"] == ("egocentric" if preset.startswith("ego") else "external")
         assert (np.array(lab["visibility"]) > 0).sum() >= 5  # the body is in view
         _check_sensor_label(lab, preset)
@@ -82,6 +83,9 @@ def test_presets_render_with_the_blender_34_binary(tmp_path: Path, preset: str) 
     for lab in labels(out).values():
         _check_sensor_label(lab, preset)
     assert dataset_io.read_manifest(out)["num_samples"] == 2
+    for lab in labels(out).values():  # Blender 3.4's own bundled HDRIs
+        hdri = lab["scene"]["world"]["hdri"]
+        assert hdri is None or Path(hdri["path"]).is_file()
 
 
 @pytest.mark.blender_binary

@@ -28,6 +28,7 @@ from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
 from datagen.dataset.sampling import load_motion, plan_sample, resolve_clips, sample_clip, sample_id
 from datagen.dataset.writer import write_sample
+from datagen.render.backplate import composite_over, fit_photo, read_photo
 from datagen.render.sensor import SensorParams, apply_sensor
 
 
@@ -51,22 +52,31 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
     sample = stage.build(plan)
     scene = sample.scene
     r = cfg["render"]
+    backplate = (plan.get("world") or {}).get("backplate")
     setup_cycles(scene, samples=int(r["samples"]), denoise=bool(r["denoise"]), seed=int(plan["seed"] % (1 << 31)),
-                 device=device, **DATASET_RENDER_SETTINGS)
+                 device=device, film_transparent=backplate is not None, **DATASET_RENDER_SETTINGS)
     model = cameras.from_dict(plan["camera"])
     world_to_camera = camera_pose(plan, sample)
+    occluders = stage.set_occluders(plan.get("occluders", []), world_to_camera,
+                                    sample.joints_world[sample.joint_names.index("pelvis")])
     t_build = time.perf_counter()
     camera = stage.camera("pinhole" if isinstance(model, cameras.Pinhole) else "fisheye")
     sensor = plan.get("sensor") or {"params": {}, "shutter_s": 0.0}
     params, shutter_s = SensorParams.from_dict(sensor["params"]), float(sensor["shutter_s"])
     kwargs = {"camera": camera, "persons": sample.meshes, "ray_distance": bool(r["depth_ray_distance"]),
               "passes": ("rgb", "depth", "mask", "parts"), "supersample": float(r["supersample"]),
-              "keep_linear": not params.is_neutral}
+              "keep_linear": not params.is_neutral or backplate is not None}
     if shutter_s > 0:  # the beauty image blurred over the shutter, the label passes at its centre
         out = render_with_motion_blur(scene, world_to_camera, model, armature=sample.armature, meshes=sample.meshes,
                                       result=sample.result, frame=sample.result_frame, shutter_s=shutter_s, **kwargs)
     else:
         out = render_camera(scene, world_to_camera, model, **kwargs)
+    scene_label = {"world": dict(sample.world), "floor": bool(plan["background"]["floor"]),
+                   "occluders": {"count": len(occluders), "items": occluders}}
+    if backplate is not None:  # the render over the photo, in linear light (datagen.render.backplate)
+        photo = fit_photo(read_photo(backplate["image"]), model.width, model.height, backplate["crop"])
+        out["rgb"], out["rgb_linear"] = composite_over(out["rgb_linear"], out["alpha"], photo, out.get("valid"))
+        scene_label["world"]["backplate"] = {"image": str(backplate["image"]), "crop": list(backplate["crop"])}
     t_render = time.perf_counter()
     names, joints, result = list(sample.joint_names), sample.joints_world.copy(), sample.result
     kp_names, kp_world, kp_source = list(sample.keypoint_names), sample.keypoints_world.copy(), sample.keypoint_source
@@ -75,9 +85,9 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             "shape": plan["body"].get("shape"), "clothes": list(plan["body"].get("clothes", [])),
             "appearance_seed": plan["appearance_seed"], "leg_ratio": result.scale_ratio, **appearance,
             "derived_joints": list(sample.derived_joints)}
-    scene = {}  # an environment (scene.blend): its name, the user's file (None: built in) and where the body stands
+    environment = {}  # an environment (scene.blend): its name, the user's file (None: built in), where the body stands
     if sample.placement is not None:
-        scene["scene"] = {**sample.placement, "file": plan["scene"]["file"]}
+        environment = {**sample.placement, "file": plan["scene"]["file"]}
     if "file" in plan["body"]:  # the user's character file (body.files) and the bone map used
         body.update(file=plan["body"]["file"], bone_map=sample.bone_map.name)
 
@@ -96,7 +106,7 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps), "shutter": shutter_frames(shutter_s, result.fps), "shutter_s": shutter_s},
             extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"},
-                   "sensor": params.to_dict(), **scene},
+                   "sensor": params.to_dict(), "scene": {**scene_label, **environment}},
             keypoint_names=kp_names, keypoints_world=kp_world, keypoint_source=kp_source,
         )
         ray = None

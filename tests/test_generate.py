@@ -27,8 +27,12 @@ from tests.generate_checks import PRESETS, labels, run_checker, small_config
 
 
 def _check_sensor_label(lab: dict, preset: str) -> None:
-    """Every effect on (``sensor="all"``): the label records each one and the shutter of the motion blur."""
+    """Every effect on (``sensor="all"``): the label records each one and the shutter of the motion blur;
+    the plain preset (the look of before: an ideal camera, no [sensor] section) records none."""
     s, m = lab["sensor"], lab["motion"]
+    if preset == "external_pinhole_plain":
+        assert s["exposure_ev"] == 0 and s["jpeg_quality"] == 0 and s["noise_gain"] == 0 and m["shutter_s"] == 0
+        return
     assert s["order"][0] == "exposure" and s["jpeg_quality"] >= 60 and s["noise_gain"] > 0 and s["vignetting"] > 0
     assert s["exposure_ev"] != 0 and s["white_balance_k"] != 6500.0
     assert (s["chromatic_aberration_px"] > 0) == (not preset.startswith("external_pinhole"))

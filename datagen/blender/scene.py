@@ -225,13 +225,19 @@ def posed_joints(arm: bpy.types.Object, result: Retargeted) -> tuple[list[str], 
     return result.bone_map.positions(result.rig.bone_names, heads, tails)
 
 
+def body_anchor(sample: SampleScene) -> tuple[np.ndarray, np.ndarray]:
+    """(pelvis (3,) world metres, horizontal unit facing) of the posed body: what an external camera aims at."""
+    names, J = sample.joint_names, sample.joints_world
+    return J[names.index("pelvis")], body_facing(J[names.index("l_hip")], J[names.index("r_hip")])
+
+
 def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
     """The OpenCV world-to-camera of the planned rig for the posed body."""
     names, J = sample.joint_names, sample.joints_world
     pose = plan["pose"]
-    facing = body_facing(J[names.index("l_hip")], J[names.index("r_hip")])
     if plan["rig"] == "external":
-        target = J[names.index("pelvis")] + np.asarray(pose["target_offset_m"])
+        pelvis, facing = body_anchor(sample)
+        target = pelvis + np.asarray(pose["target_offset_m"])
         return external_camera(target, facing, pose["azimuth"], pose["elevation"], pose["distance_m"], pose["roll"])
     # egocentric: the head bone's rotation since rest turns the rest facing and up with the head
     head_bone = next(b for b, (h, _) in sample.bone_map.mapped.items() if h == "head")
@@ -473,8 +479,10 @@ class SampleStage:
 
     # ----------------------------------------------------------------- a sample
 
-    def build(self, plan: dict[str, Any]) -> SampleScene:
-        """The scene of ``plan``: the posed, dressed body, lights, world and floor."""
+    def build(self, plan: dict[str, Any], frames: tuple[int, int] | None = None) -> SampleScene:
+        """The scene of ``plan``: the posed, dressed body, lights, world and floor. ``frames`` = (first, last)
+        mocap frames the body will be posed at (a sequence, :mod:`datagen.blender.sequence_render`): the
+        retarget covers them all."""
         self.clear_body()
         arm = self._new_body(plan["body"])
         meshes = _meshes(arm)
@@ -495,8 +503,9 @@ class SampleStage:
         # retarget a window of the clip around the frame (the foot-contact correction looks at
         # neighbouring frames; the whole clip would cost more and change nothing visible)
         window = round(RETARGET_WINDOW_S * motion.fps)
-        start = max(0, int(plan["frame"]) - window)
-        result = retarget(motion.slice(start, int(plan["frame"]) + window + 1), read_rig(arm), bone_map)
+        first, last = frames or (int(plan["frame"]), int(plan["frame"]))
+        start = max(0, min(first, int(plan["frame"])) - window)
+        result = retarget(motion.slice(start, max(last, int(plan["frame"])) + window + 1), read_rig(arm), bone_map)
         frame = int(plan["frame"]) - start
         appearance["sole_lift_m"] = lift = sole_lift(meshes)
         arm.location.z = lift  # shoes on the floor (the retarget grounds the bare feet)

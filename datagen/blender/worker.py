@@ -19,7 +19,7 @@ import numpy as np
 from datagen.blender.motion_blur import render_with_motion_blur, shutter_frames
 from datagen.blender.render import render_camera
 from datagen.blender.render_setup import RenderDevice, resolve_device, setup_cycles
-from datagen.blender.scene import SampleStage, camera_pose
+from datagen.blender.scene import SampleScene, SampleStage, camera_pose
 from datagen.core import cameras
 from datagen.core.paths import data_dir
 from datagen.dataset import parts
@@ -27,6 +27,7 @@ from datagen.dataset import reader as dataset_io
 from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
 from datagen.dataset.sampling import load_motion, plan_sample, resolve_clips, sample_clip, sample_id
+from datagen.dataset.sequences import label_fields, sequence_length
 from datagen.dataset.writer import write_sample
 from datagen.render.sensor import SensorParams, apply_sensor
 
@@ -43,18 +44,20 @@ DATASET_RENDER_SETTINGS = {"denoise_prefilter": "FAST", "denoise_quality": "FAST
 
 
 def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
-                  device: RenderDevice | None = None) -> tuple[Callable[[Path], float], dict[str, float]]:
+                  device: RenderDevice | None = None, sample: SampleScene | None = None,
+                  world_to_camera: np.ndarray | None = None) -> tuple[Callable[[Path], float], dict[str, float]]:
     """Build and render one sample on ``stage`` (the Blender part); returns a function that computes
     its label and writes its files into a dataset folder (no bpy: it may run in another thread,
-    returning its seconds), and the timings so far."""
+    returning its seconds), and the timings so far. A sequence frame passes its ``sample`` (built and
+    posed already) and its ``world_to_camera`` (OpenCV, :mod:`datagen.blender.sequence_render`)."""
     t0 = time.perf_counter()
-    sample = stage.build(plan)
+    sample = sample or stage.build(plan)
     scene = sample.scene
     r = cfg["render"]
     setup_cycles(scene, samples=int(r["samples"]), denoise=bool(r["denoise"]), seed=int(plan["seed"] % (1 << 31)),
                  device=device, **DATASET_RENDER_SETTINGS)
     model = cameras.from_dict(plan["camera"])
-    world_to_camera = camera_pose(plan, sample)
+    world_to_camera = camera_pose(plan, sample) if world_to_camera is None else world_to_camera
     t_build = time.perf_counter()
     camera = stage.camera("pinhole" if isinstance(model, cameras.Pinhole) else "fisheye")
     sensor = plan.get("sensor") or {"params": {}, "shutter_s": 0.0}
@@ -93,7 +96,8 @@ def render_arrays(cfg: dict[str, Any], plan: dict[str, Any], stage: SampleStage,
             motion={"source": _relative_to_data(plan["clip"]), "frame": int(plan["frame"]),
                     "fps": float(result.fps), "shutter": shutter_frames(shutter_s, result.fps), "shutter_s": shutter_s},
             extra={"lights": len(plan["lights"]), "render": {"samples": int(r["samples"]), "engine": "CYCLES"},
-                   "sensor": params.to_dict()},
+                   "sensor": params.to_dict(),
+                   **({"sequence": label_fields(plan)} if "sequence" in plan else {})},
             keypoint_names=kp_names, keypoints_world=kp_world, keypoint_source=kp_source,
         )
         ray = None
@@ -132,6 +136,10 @@ def run_indices(cfg: dict[str, Any], out_dir: Path, seed: int, indices: Sequence
     """
     if device is None:
         device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
+    if sequence_length(cfg) > 1:
+        from datagen.blender.sequence_render import run_sequences
+
+        return run_sequences(cfg, out_dir, seed, indices, progress, device)
     out_dir = Path(out_dir)
     clips = resolve_clips(cfg)
     done = set(dataset_io.existing_ids(out_dir, valid_only=True))

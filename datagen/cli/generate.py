@@ -1,9 +1,13 @@
 """PoseSynth dataset generation CLI.
 
     python -m datagen --config FILE|PRESET --out DIR --num N --seed S [--shard I/N] [--backend local|ray]
+        [--sequence-length L [--sequence-step S]]
     blender -b --python datagen/__main__.py -- --config ... (the same arguments, after "--")
 
-Presets: external_pinhole, external_fisheye, egocentric_fisheye (datagen/dataset/presets/*.toml).
+Presets: external_pinhole, external_fisheye, egocentric_fisheye, egocentric_fisheye_sequences
+(datagen/dataset/presets/*.toml). ``--sequence-length L`` renders sequences of L consecutive mocap
+frames (``--sequence-step S`` apart) instead of independent samples; ``--num`` then counts frames
+(a multiple of L; docs/dataset.md, "Sequences").
 Rerunning the same command after a kill completes the set; the same seed gives the same
 samples however the work is sharded. Exit status 0 on success, 2 on bad input (or, inside
 a Blender binary, when no project environment matches its Python), 1 when rendering or
@@ -38,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--workers", type=int, default=None, help="Ray: number of shards (default: CPU count)")
     parser.add_argument("--address", default=None, help="Ray: cluster address (default: start a local one)")
+    parser.add_argument("--sequence-length", type=int, default=None,
+                        help="frames per rendered sequence (overrides sequence.length; 1 = independent samples)")
+    parser.add_argument("--sequence-step", type=int, default=None,
+                        help="mocap frames between a sequence's rendered frames (overrides sequence.step)")
     return parser
 
 
@@ -50,9 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     from datagen.dataset.layout import DatasetError
     from datagen.dataset.sampling import PlanError
 
+    seq = {k: v for k, v in (("length", args.sequence_length), ("step", args.sequence_step)) if v is not None}
     try:
         summary = generate(args.config, args.out, args.num, args.seed, args.shard, args.backend, args.workers,
-                           args.address)
+                           args.address, overrides={"sequence": seq} if seq else None)
     except (ConfigError, PlanError, DatasetError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

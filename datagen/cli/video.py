@@ -2,9 +2,9 @@
 
     python -m datagen.cli.video out/ext/images --out out/ext.mp4 [--fps 30]
 
-The images of a folder (PNG/JPEG, sorted by name; all of one size) are written with cv2.VideoWriter:
-``.mp4`` as MPEG-4 Part 2 (``mp4v``), ``.avi`` as Motion JPEG (``MJPG``). Frame k of the video is the
-k-th image.
+The images of a folder (PNG/JPEG, sorted by name; all of one size) are written with cv2.VideoWriter
+(:func:`datagen.render.video.write_video`): ``.mp4`` as MPEG-4 Part 2 (``mp4v``), ``.avi`` as Motion
+JPEG (``MJPG``). Frame k of the video is the k-th image.
 """
 
 from __future__ import annotations
@@ -14,12 +14,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import cv2
+from datagen.render.video import CODECS, write_video
 
 #: Image suffixes read from the folder.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-#: FourCC per video suffix.
-CODECS = {".mp4": "mp4v", ".avi": "MJPG", ".mov": "mp4v"}
 
 
 def images_to_video(folder: str | Path, out: str | Path, fps: float = 30.0) -> tuple[Path, int]:
@@ -31,35 +29,14 @@ def images_to_video(folder: str | Path, out: str | Path, fps: float = 30.0) -> t
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if folder.is_dir() else []
     if not files:
         raise ValueError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
-    codec = CODECS.get(out.suffix.lower())
-    if codec is None:
-        raise ValueError(f"--out {out}: the suffix must be one of {', '.join(CODECS)}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    writer = None
-    try:
-        for p in files:
-            bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise ValueError(f"{p}: not a readable image")
-            if writer is None:
-                size = (bgr.shape[1], bgr.shape[0])
-                writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*codec), float(fps), size)
-                if not writer.isOpened():
-                    raise ValueError(f"--out {out}: cv2.VideoWriter cannot write it")
-            elif (bgr.shape[1], bgr.shape[0]) != size:
-                raise ValueError(f"{p}: is {bgr.shape[1]}x{bgr.shape[0]}, the first image {size[0]}x{size[1]}")
-            writer.write(bgr)
-    finally:
-        if writer is not None:
-            writer.release()
-    return out, len(files)
+    return write_video(files, out, fps)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line (module docstring); exit status 1 with one ``error:`` line on bad input."""
     parser = argparse.ArgumentParser(prog="python -m datagen.cli.video", description=__doc__.split("\n")[0])
     parser.add_argument("folder", type=Path, help="folder of images (e.g. a dataset's images/)")
-    parser.add_argument("--out", type=Path, required=True, help="video file to write (.mp4, .avi, .mov)")
+    parser.add_argument("--out", type=Path, required=True, help=f"video file to write ({', '.join(CODECS)})")
     parser.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     args = parser.parse_args(argv)
     try:

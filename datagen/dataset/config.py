@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.dataset.sensor_config import SENSOR_DEFAULTS, check_sensor
+from datagen.dataset.sequences import SEQUENCE_DEFAULTS, check_sequence
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
@@ -110,6 +111,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     # sensor and camera effects per sample (datagen/dataset/sensor_config.py; all off by default)
     "sensor": dict(SENSOR_DEFAULTS),
+    # rendered sequences (datagen/dataset/sequences.py; length 1 = independent samples)
+    "sequence": dict(SEQUENCE_DEFAULTS),
 }
 
 
@@ -245,6 +248,7 @@ def validate(cfg: dict[str, Any], path: str = "config") -> dict[str, Any]:
     if not all(isinstance(v, int) for v in lt["count"]):
         raise ConfigError(f"{path}: lights.count must be integers, got {lt['count']!r}")
     cfg["sensor"] = check_sensor(cfg.get("sensor", {}), path, ConfigError)
+    cfg["sequence"] = check_sequence(cfg.get("sequence", {}), path, ConfigError)
     return cfg
 
 
@@ -321,8 +325,11 @@ RUNTIME_KEYS = {"render": ("device", "gpu_backend")}
 
 
 def content_config(cfg: dict[str, Any]) -> dict[str, Any]:
-    """``cfg`` without :data:`RUNTIME_KEYS` (what must match when a dataset is resumed)."""
+    """``cfg`` without :data:`RUNTIME_KEYS` (what must match when a dataset is resumed); a default
+    ``[sequence]`` counts as absent (datasets made before it existed resume)."""
     out = copy.deepcopy(cfg)
+    if out.get("sequence") == SEQUENCE_DEFAULTS:
+        out.pop("sequence")
     for section, keys in RUNTIME_KEYS.items():
         for key in keys:
             out.get(section, {}).pop(key, None)
@@ -343,15 +350,17 @@ def resolve_path(name_or_path: str | Path) -> Path:
     return path
 
 
-def load_config(name_or_path: str | Path | None = None) -> dict[str, Any]:
-    """Load, merge with the defaults and validate a config (None: the defaults)."""
+def load_config(name_or_path: str | Path | None = None,
+                overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Load, merge with the defaults and validate a config (None: the defaults); ``overrides``
+    ({section: {key: value}}, e.g. the command line's ``--sequence-length``) replace the file's values."""
     if name_or_path is None:
-        return validate(copy.deepcopy(DEFAULTS), "defaults")
+        return validate(_merge(copy.deepcopy(DEFAULTS), overrides or {}, "command line"), "defaults")
     path = resolve_path(name_or_path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    cfg = _merge(DEFAULTS, data, str(path))
+    cfg = _merge(_merge(DEFAULTS, data, str(path)), overrides or {}, "command line")
     _resolve_body_paths(cfg, path.resolve().parent)
     return validate(cfg, str(path))

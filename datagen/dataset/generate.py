@@ -1,7 +1,9 @@
 """Dataset generation driver (bpy-free): shards, resume, manifest, progress, local and Ray backends.
 
 ``generate`` renders samples ``0 .. num-1`` of a config into ``out``. Sample ``i`` belongs
-to shard ``i % N``; ``shard=(I, N)`` renders only shard I. Samples whose label exists are
+to shard ``i % N``; ``shard=(I, N)`` renders only shard I. With ``sequence.length = L > 1``
+(:mod:`datagen.dataset.sequences`) ``num`` counts frames, a multiple of L, and whole sequences are
+sharded: sequence ``q`` (frames ``q L .. q L + L - 1``) belongs to shard ``q % N``. Samples whose label exists are
 skipped, so rerunning a killed command completes the set (no sample missing or duplicated),
 and because every sample is planned from ``hash(seed, i)``, the data do not depend on the
 sharding or on resumes.
@@ -40,6 +42,7 @@ from datagen.dataset import reader as dataset_io
 from datagen.dataset.config import content_config, load_config
 from datagen.dataset.layout import remove_temp_files
 from datagen.dataset.sampling import resolve_clips
+from datagen.dataset.sequences import sequence_length, shard_sequences
 from datagen.dataset.writer import make_manifest, write_manifest
 
 ENTRY = REPO_ROOT / "datagen" / "__main__.py"
@@ -53,12 +56,25 @@ class WorkerInputError(GenerateError, ValueError):
     """A worker process refused its input before rendering (bad config, no GPU for ``render.device = "gpu"``)."""
 
 
-def shard_indices(num: int, shard: tuple[int, int] = (0, 1)) -> list[int]:
-    """Sample indices of shard ``I`` of ``N``: every i < num with i % N == I."""
+#: Config overrides from the command line: {section: {key: value}} (``--sequence-length`` and ``--sequence-step``).
+Overrides = dict[str, dict[str, Any]]
+
+
+def shard_indices(num: int, shard: tuple[int, int] = (0, 1), length: int = 1) -> list[int]:
+    """Sample indices of shard ``I`` of ``N``: every i < num with i % N == I; with sequences of ``length`` > 1
+    frames, the frames of every sequence q with q % N == I."""
     i, n = shard
     if not (n >= 1 and 0 <= i < n):
         raise ValueError(f"shard {i}/{n}: need 0 <= I < N")
+    if length > 1:
+        return shard_sequences(num, length, shard)
     return list(range(i, num, n))
+
+
+def override_args(overrides: Overrides | None) -> list[str]:
+    """The command-line options that give ``overrides`` to a worker process."""
+    seq = (overrides or {}).get("sequence", {})
+    return [a for key in ("length", "step") if key in seq for a in (f"--sequence-{key}", str(seq[key]))]
 
 
 def bpy_available() -> bool:
@@ -76,11 +92,14 @@ def _check_writable(out: Path) -> None:
         raise GenerateError(f"output directory {out} is not writable: {exc.strerror or exc}") from None
 
 
-def prepare(config: str | Path, out: Path, num: int, seed: int) -> dict[str, Any]:
+def prepare(config: str | Path, out: Path, num: int, seed: int, overrides: Overrides | None = None) -> dict[str, Any]:
     """Validate the inputs, write (or check) the manifest; return the resolved config."""
-    cfg = load_config(config)
+    cfg = load_config(config, overrides)
     if num < 0 or seed < 0:
         raise GenerateError(f"--num and --seed must be non-negative (got {num}, {seed})")
+    if num % sequence_length(cfg):
+        raise GenerateError(f"--num {num} counts frames: it must be a multiple of the sequence length "
+                            f"{sequence_length(cfg)}")
     resolve_clips(cfg)  # an empty mocap selection fails here, before any work
     _check_writable(out)
     from datagen.dataset.parts import PART_NAMES
@@ -166,19 +185,21 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
             progress.close()
 
 
-def worker_command(config: str | Path, out: Path, num: int, seed: int, shard: tuple[int, int]) -> list[str]:
+def worker_command(config: str | Path, out: Path, num: int, seed: int, shard: tuple[int, int],
+                   overrides: Overrides | None = None) -> list[str]:
     """The Blender command that renders one shard (``blender -b --python datagen/__main__.py -- ...``)."""
     return blender_command(ENTRY, ["--config", str(config), "--out", str(out), "--num", str(num),
-                                   "--seed", str(seed), "--shard", f"{shard[0]}/{shard[1]}"])
+                                   "--seed", str(seed), "--shard", f"{shard[0]}/{shard[1]}",
+                                   *override_args(overrides)])
 
 
 def start_shard_in_blender(config: str | Path, out: Path, num: int, seed: int,
-                           shard: tuple[int, int]) -> subprocess.Popen[bytes]:
+                           shard: tuple[int, int], overrides: Overrides | None = None) -> subprocess.Popen[bytes]:
     """Start one shard in a fresh Blender binary process, its output appended to the shard's log."""
     log = console.log_path(out, shard)
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "ab") as stream:
-        return subprocess.Popen(worker_command(config, out, num, seed, shard), env=blender_env(),
+        return subprocess.Popen(worker_command(config, out, num, seed, shard, overrides), env=blender_env(),
                                 cwd=str(REPO_ROOT), stdout=stream, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL)
 
@@ -196,13 +217,14 @@ def check_shard(out: Path, shard: tuple[int, int], returncode: int) -> None:
 
 
 def run_shard_in_blender(config: str | Path, out: Path, num: int, seed: int, shard: tuple[int, int],
-                         timeout: float | None = None, progress: console.Progress | None = None) -> None:
+                         timeout: float | None = None, progress: console.Progress | None = None,
+                         overrides: Overrides | None = None) -> None:
     """Render one shard in a fresh Blender binary process; raise GenerateError if it fails.
 
     With ``progress``, the bar follows the shard's labels on disk while it runs.
     """
-    proc = start_shard_in_blender(config, out, num, seed, shard)
-    ids = _ids(shard_indices(num, shard))
+    proc = start_shard_in_blender(config, out, num, seed, shard, overrides)
+    ids = _ids(shard_indices(num, shard, sequence_length(load_config(config, overrides))))
     t_end = None if timeout is None else time.time() + timeout
     try:
         while proc.poll() is None:
@@ -246,7 +268,7 @@ def record_devices(out: Path) -> None:
 
 
 def run_ray(config: str | Path, out: Path, num: int, seed: int, shards: int, address: str | None = None,
-            max_retries: int = 3) -> None:
+            max_retries: int = 3, overrides: Overrides | None = None) -> None:
     """One Ray task per shard, each a fresh Blender process; failed tasks are retried (and resume).
 
     Workers' output goes to their shards' logs (not forwarded to this terminal); the bar counts
@@ -266,7 +288,7 @@ def run_ray(config: str | Path, out: Path, num: int, seed: int, shards: int, add
 
     @ray.remote(max_retries=max_retries, retry_exceptions=True)
     def shard_task(i: int) -> int:
-        run_shard_in_blender(config, out, num, seed, (i, shards))
+        run_shard_in_blender(config, out, num, seed, (i, shards), overrides=overrides)
         return i
 
     ids = _ids(range(num))
@@ -285,25 +307,28 @@ def run_ray(config: str | Path, out: Path, num: int, seed: int, shards: int, add
 
 
 def generate(config: str | Path, out: str | Path, num: int, seed: int = 0, shard: tuple[int, int] = (0, 1),
-             backend: str = "local", workers: int | None = None, address: str | None = None) -> dict[str, Any]:
-    """Render the samples of ``shard`` (all of them with the default) into ``out``; return a summary."""
+             backend: str = "local", workers: int | None = None, address: str | None = None,
+             overrides: Overrides | None = None) -> dict[str, Any]:
+    """Render the samples of ``shard`` (all of them with the default) into ``out``; return a summary.
+
+    ``overrides`` replace config values ({section: {key: value}}; the CLI's ``--sequence-length``)."""
     out = Path(out).resolve()
     config = str(config)
-    cfg = prepare(config, out, num, seed)
+    cfg = prepare(config, out, num, seed, overrides)
     t0 = time.time()
     if backend == "ray":
         if shard != (0, 1):
             raise GenerateError("--shard and --backend ray do not mix: Ray makes its own shards")
-        run_ray(config, out, num, seed, workers or max(1, (os.cpu_count() or 1)), address)
+        run_ray(config, out, num, seed, workers or max(1, (os.cpu_count() or 1)), address, overrides=overrides)
     elif backend == "local":
-        indices = shard_indices(num, shard)
+        indices = shard_indices(num, shard, sequence_length(cfg))
         if bpy_available():
             run_local_in_process(cfg, out, seed, indices, shard)
         elif shutil.which(os.environ.get("POSESYNTH_BLENDER", "blender")):
             print(f"Blender log: {console.log_path(out, shard)}", file=sys.stderr, flush=True)
             progress = console.Progress(len(indices), _done(out, _ids(indices)), out.name)
             try:
-                run_shard_in_blender(config, out, num, seed, shard, progress=progress)
+                run_shard_in_blender(config, out, num, seed, shard, progress=progress, overrides=overrides)
                 report_statuses(out, progress)
             finally:
                 progress.close()

@@ -27,7 +27,7 @@ from datagen.dataset import reader as dataset_io
 from datagen.dataset.labels import make_label
 from datagen.dataset.layout import sample_files
 from datagen.dataset.sampling import load_motion, plan_sample, resolve_clips, sample_clip, sample_id
-from datagen.dataset.sequences import label_fields, sequence_length
+from datagen.dataset.sequences import label_fields
 from datagen.dataset.writer import write_sample
 from datagen.render.sensor import SensorParams, apply_sensor
 
@@ -132,14 +132,11 @@ def run_indices(cfg: dict[str, Any], out_dir: Path, seed: int, indices: Sequence
     A second thread uses the core that the single-threaded scene building leaves idle: it
     writes a sample's label and files while the next sample is built, and parses the motion
     file of the sample after next. ``progress`` is called once a sample's label is on disk;
-    a failed write stops the run at the next sample (the samples written stay).
+    a failed write stops the run at the next sample (the samples written stay). Sequences
+    (``sequence.length > 1``) go through :func:`datagen.blender.sequence_render.run_sequences`.
     """
     if device is None:
         device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
-    if sequence_length(cfg) > 1:
-        from datagen.blender.sequence_render import run_sequences
-
-        return run_sequences(cfg, out_dir, seed, indices, progress, device)
     out_dir = Path(out_dir)
     clips = resolve_clips(cfg)
     done = set(dataset_io.existing_ids(out_dir, valid_only=True))

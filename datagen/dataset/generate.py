@@ -147,7 +147,10 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
     and each warning once. The shard's status file records the device, warnings and errors.
     """
     from datagen.blender.render_setup import resolve_device
+    from datagen.blender.sequence_render import run_sequences
     from datagen.blender.worker import run_indices
+
+    run = run_sequences if sequence_length(cfg) > 1 else run_indices  # sequences: one scene build each
 
     remove_temp_files(out)
     log = console.log_path(out, shard)
@@ -173,7 +176,7 @@ def run_local_in_process(cfg: dict[str, Any], out: Path, seed: int, indices: Seq
                 console.write_status(out, shard, device=device.to_dict(), device_text=device.describe(),
                                      blender=_blender_version(), error=None)
                 try:
-                    rendered = run_indices(cfg, out, seed, indices, progress=lambda i, t: progress.update(),
+                    rendered = run(cfg, out, seed, indices, progress=lambda i, t: progress.update(),
                                            device=device)
                 except ValueError as exc:  # bad input found in Blender (e.g. a body.files character): exit 2
                     console.write_status(out, shard, error=str(exc), warnings=list(seen))

@@ -1,7 +1,7 @@
 """Dataset generation throughput: where a sample's time goes, next to a bare bpy loop (a benchmark, not a test).
 
     .venv/bin/python benchmarks/datagen_throughput.py [--num 8] [--presets external_pinhole egocentric_fisheye]
-        [--quality 4] [--memory 0]
+        [--quality 4] [--memory 0] [--sequence-length 0]
 
 For each preset, in this process (the bpy wheel), after one warm-up sample:
 
@@ -17,6 +17,9 @@ For each preset, in this process (the bpy wheel), after one warm-up sample:
   render of the same scene with Blender's default quality settings (light tree, OIDN
   accurate prefilter, automatic world map), over the whole image and over the person's
   mask dilated by 3 px; the same for the previous release's settings at the config's spp.
+* **sequences** (``--sequence-length L``): the same number of frames rendered as sequences of L
+  frames (``sequence.step`` 2) through :func:`datagen.blender.sequence_render.run_sequences`: one scene
+  build per sequence, the frames only posed; s/frame next to the s/sample above.
 * peak resident memory. ``--memory N`` also renders N pinhole samples in one stage and
   prints the resident memory every 50.
 
@@ -102,6 +105,27 @@ def datagen_run(cfg: dict[str, Any], tmp: Path, num: int, phases: CyclesPhases) 
     wall = time.perf_counter() - t0
     for row, call in zip(rows, phases.calls, strict=True):  # one render call per sample, in order
         row.update(call)
+    phases.take()
+    return rows, wall
+
+
+def sequence_run(cfg: dict[str, Any], tmp: Path, num: int, length: int,
+                 phases: CyclesPhases) -> tuple[list[dict[str, float]], float]:
+    """``num`` frames (rounded up to whole sequences of ``length``) through run_sequences after a warm-up
+    sequence; per-frame timings and the wall time."""
+    import copy
+
+    from datagen.blender.render_setup import resolve_device
+    from datagen.blender.sequence_render import run_sequences
+
+    cfg = copy.deepcopy(cfg)
+    cfg["sequence"].update(length=length, step=2)
+    device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
+    run_sequences(cfg, tmp / "seq_warmup", 0, range(length), device=device)
+    num = -(-num // length) * length
+    t0 = time.perf_counter()
+    rows = run_sequences(cfg, tmp / "seq_out", 1, range(num), device=device)
+    wall = time.perf_counter() - t0
     phases.take()
     return rows, wall
 
@@ -256,6 +280,8 @@ def main() -> int:
     parser.add_argument("--memory", type=int, default=0, help="also a long run of this many samples (RSS)")
     parser.add_argument("--device", default="cpu", help="render.device (auto, cpu, gpu)")
     parser.add_argument("--supersample", type=float, default=0.0, help="render.supersample (0: the preset's)")
+    parser.add_argument("--sequence-length", type=int, default=0,
+                        help="also render --num frames as sequences of this many frames (0: not)")
     args = parser.parse_args()
     from datagen.core.blender_process import redirect_output
 
@@ -280,6 +306,8 @@ def run(args: argparse.Namespace, report: Any) -> int:
         cfg = bench_config(preset, args)
         with tempfile.TemporaryDirectory() as tmp:
             rows, wall_total = datagen_run(cfg, Path(tmp), args.num, phases)
+            seq_rows, seq_wall = (sequence_run(cfg, Path(tmp), args.num, args.sequence_length, phases)
+                                  if args.sequence_length > 1 else ([], 0.0))
             bare = bare_run(cfg, Path(tmp), args.num, denoise=True)
             bare_raw = bare_run(cfg, Path(tmp), args.num, denoise=False)
 
@@ -302,6 +330,13 @@ def run(args: argparse.Namespace, report: Any) -> int:
         other = wall - mean("build_s") - mean("render_call_s")
         say(f"    the rest       {other:6.3f} s   (planning incl. motion files, waiting for the writer, "
             "Python between the steps)")
+        if seq_rows:
+            frame_s = seq_wall / len(seq_rows)
+            say(f"  sequences     {frame_s:6.3f} s/frame   ({len(seq_rows)} frames in sequences of "
+                f"{args.sequence_length}, step 2; {frame_s / wall:.2f} x the s/sample above)")
+            say(f"    scene build    {mean('scene_build_s', seq_rows):6.3f} s/frame   (once per sequence)")
+            say(f"    pose + camera  {mean('pose_s', seq_rows):6.3f} s/frame")
+            say(f"    render call    {mean('render_call_s', seq_rows):6.3f} s/frame")
         say(f"  bare bpy loop {bare_s:6.3f} s/image   (render + save_render, same scenes and settings)")
         say(f"  datagen / bare {wall / bare_s:5.2f}")
         if args.quality:

@@ -103,8 +103,13 @@ def datagen_run(cfg: dict[str, Any], tmp: Path, num: int, phases: CyclesPhases) 
     t0 = time.perf_counter()
     rows = run_indices(cfg, tmp / "out", 1, range(num), device=device)
     wall = time.perf_counter() - t0
-    for row, call in zip(rows, phases.calls, strict=True):  # one render call per sample, in order
-        row.update(call)
+    if len(phases.calls) == len(rows):  # one render call per sample, in order
+        for row, call in zip(rows, phases.calls, strict=True):
+            row.update(call)
+    else:  # motion-blurred samples (the presets' [sensor]) make two render calls: share the sums
+        sums = {k: v / len(rows) for k, v in phases.take().items()}
+        for row in rows:
+            row.update(sums)
     phases.take()
     return rows, wall
 

@@ -66,6 +66,14 @@ def _labels(r: Run, dataset: str, n: int) -> None:
     assert verify_dataset(root) == []
 
 
+def _sequences(r: Run, dataset: str, n: int) -> None:
+    import cv2
+
+    _labels(r, dataset, n)
+    cap = cv2.VideoCapture(str(r.path(f"{dataset}/sequences/seq000000.mp4")))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == n
+
+
 def _png(r: Run, path: str) -> None:
     import cv2
 
@@ -134,6 +142,8 @@ TABLE = [
     # datasets
     Cmd(".venv/bin/python -m datagen --config egocentric_fisheye --out out/ego", set={"--num": "1"},
         check=lambda r: _labels(r, "out/ego", 1)),
+    Cmd(".venv/bin/python -m datagen --config egocentric_fisheye_sequences --out out/ego_seq",
+        set={"--num": "3", "--sequence-length": "3"}, check=lambda r: _sequences(r, "out/ego_seq", 3)),
     # Debian's Blender has no numpy of its own: the entry script finds the project's .venv itself.
     Cmd("blender -b --python datagen/__main__.py -- --config external_pinhole --out out/ext", set={"--num": "1"},
         check=lambda r: _labels(r, "out/ext", 1)),

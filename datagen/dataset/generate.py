@@ -98,8 +98,8 @@ def prepare(config: str | Path, out: Path, num: int, seed: int, overrides: Overr
     if num < 0 or seed < 0:
         raise GenerateError(f"--num and --seed must be non-negative (got {num}, {seed})")
     if num % sequence_length(cfg):
-        raise GenerateError(f"--num {num} counts frames: it must be a multiple of the sequence length "
-                            f"{sequence_length(cfg)}")
+        raise ValueError(f"--num {num} counts frames: it must be a multiple of the sequence length "
+                         f"{sequence_length(cfg)} (sequence.length, --sequence-length)")
     resolve_clips(cfg)  # an empty mocap selection fails here, before any work
     _check_writable(out)
     from datagen.dataset.parts import PART_NAMES

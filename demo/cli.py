@@ -5,14 +5,19 @@
    with random k1, k2, and writes ``contact_sheet.png`` and ``projections.json``.
 2. Renders (unless ``--no-render``): two small datasets with Cycles, retargeted CMU motion on the bodies,
    through the ``external_pinhole`` and ``egocentric_fisheye`` presets; checks them against the dataset
-   contract and draws their labels (``PRESET_sheet.png``).
+   contract and draws their labels (``PRESET_sheet.png``); and a short video (``--video-frames``, 4): one
+   sequence of the ``egocentric_fisheye_sequences`` preset, its mp4 preview
+   (``egocentric_fisheye_sequences/sequences/seq000000.mp4``).
 3. Estimates (unless ``--no-estimate``): estimator A (paper A, ``selfocc``) on the pinhole renders (with
    the label's camera) and on one real photo (no camera), estimator B (paper B, ``fisheye``) on the fisheye
    renders (no camera: it predicts the lens), each as ``python -m pipeline estimate`` in its own process
-   (``estimates/*.json``). A missing checkpoint or estimator is a loud warning that skips that step.
+   (``estimates/*.json``); B also on the video (``estimates/clip.sequence.json``, a sequence file). A
+   missing checkpoint or estimator is a loud warning that skips that step.
 4. ``demo.blend``: the clip retargeted onto a body, every estimate imported as an armature under its camera
    (the render's own camera pose; the photo's at x = 4 m looking along +Y) with the image as background,
-   each also retargeted onto a mannequin (:mod:`datagen.blender.estimate_retarget`); saved atomically.
+   each also retargeted onto a mannequin (:mod:`datagen.blender.estimate_retarget`); the video's sequence
+   file as an animated armature with the video as background in the scene "PoseSynth video"
+   (:mod:`datagen.blender.sequence_import`); saved atomically.
 5. ``estimates_sheet.png``: a tile per (image, estimator): the image, the label's 2D skeleton (thin, light),
    the estimate's (thick, red), the MPJPE against the label (millimetres, camera frame, no alignment; and
    after centring both skeletons) and, for B, the predicted / true f, k1, k2.
@@ -32,9 +37,17 @@ import numpy as np
 from datagen import mocap
 from datagen.core.files import atomic_write_json
 from datagen.core.paths import data_dir
-from demo.estimates import DEFAULT_PHOTO, ESTIMATOR_NAMES, EstimateRecord, build_blend, run_estimates, warn
+from demo.estimates import (
+    DEFAULT_PHOTO,
+    ESTIMATOR_NAMES,
+    EstimateRecord,
+    build_blend,
+    run_estimates,
+    run_video_estimate,
+    warn,
+)
 from demo.geometry import DEFAULT_CLIP, run
-from demo.renders import render_datasets
+from demo.renders import render_datasets, render_video
 from demo.sheets import DOCS_SHEET_MAX_BYTES, estimates_sheet, sheet_rows, small_copy
 
 
@@ -60,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num", type=int, default=4, help="rendered samples per preset (default 4)")
     parser.add_argument("--size", type=int, default=160, help="rendered image width = height in pixels (160)")
     parser.add_argument("--no-estimate", action="store_true", help="stop after the renders (no estimators, no .blend)")
+    parser.add_argument("--video-frames", type=int, default=4,
+                        help="frames of the rendered video that estimator B runs on (default 4; 0: no video)")
     parser.add_argument("--python", default=sys.executable,
                         help="the Python that runs the estimators (default: this one)")
     parser.add_argument("--fisheye-checkpoint", type=Path, default=None,
@@ -87,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             sheets = render_datasets(args.out, args.num, args.seed, args.size)
             outputs.update({f"{k}_sheet": v for k, v in sheets.items()})
             outputs.update({k: args.out / k for k in sheets})
+            if args.video_frames > 0:
+                outputs["video"] = render_video(args.out, args.video_frames, args.seed, args.size)
         if not args.no_render and not args.no_estimate:
             skip_photo = args.photo is not None and str(args.photo).lower() == "none"
             photo = None if skip_photo else (args.photo or _default_photo())
@@ -95,8 +112,13 @@ def main(argv: list[str] | None = None) -> int:
             records = run_estimates(args.out, args.python, {"fisheye": args.fisheye_checkpoint,
                                                             "selfocc": args.selfocc_checkpoint},
                                     photo, warnings, args.device)
+            sequence = (run_video_estimate(args.out, args.python, outputs["video"], args.fisheye_checkpoint,
+                                           warnings, args.device) if "video" in outputs else None)
+            if sequence is not None:
+                outputs["video_sequence"] = sequence
             onto = None if args.onto_body.lower() == "none" else args.onto_body
-            outputs["blend"] = build_blend(args.out, records, clip, warnings, args.body, onto)
+            outputs["blend"] = build_blend(args.out, records, clip, warnings, args.body, onto,
+                                           [sequence] if sequence is not None else [])
             sheet = estimates_sheet(records, args.out / "estimates_sheet.png")
             if sheet is not None:
                 outputs["estimates_sheet"] = sheet

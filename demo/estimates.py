@@ -166,12 +166,39 @@ def run_estimates(out: Path, python: str, checkpoints: dict[str, Path | None], p
     return records
 
 
+def run_video_estimate(out: Path, python: str, video: Path, checkpoint: Path | None, warnings: list[str],
+                       device: str = "cpu", timeout: float = 900.0) -> Path | None:
+    """Estimator B on the rendered ``video`` (``python -m pipeline estimate --estimator fisheye --image
+    clip.mp4``): the sequence file ``out/estimates/clip.sequence.json``, or None (a warning) when it
+    cannot run."""
+    from datagen.core.paths import REPO_ROOT
+    from datagen.dataset.estimate_file import EstimateFileError
+    from datagen.dataset.estimators import EstimatorError, check_estimator, run_estimator
+
+    who = f"estimator {ESTIMATOR_NAMES['fisheye']} on the video"
+    ckpt, problem = checkpoint_problem("fisheye", checkpoint)
+    try:
+        if problem is None:
+            check_estimator(python, "fisheye", search_path=REPO_ROOT)
+            t0 = time.perf_counter()
+            seq = run_estimator(python, "fisheye", video, out / "estimates" / "clip.sequence.json", device,
+                                checkpoint=ckpt, search_path=REPO_ROOT, timeout=timeout)
+            print(f"estimate {ESTIMATOR_NAMES['fisheye']} on {video.name} ({seq['frame_count']} frames) in "
+                  f"{time.perf_counter() - t0:.1f} s -> {seq['_path']}", flush=True)
+            return Path(seq["_path"])
+    except (EstimatorError, EstimateFileError) as exc:
+        problem = str(exc)
+    warn(warnings, f"{who} skipped: {problem}")
+    return None
+
+
 def build_blend(out: Path, records: list[EstimateRecord], clip: Path, warnings: list[str], body: str = "mannequin",
-                onto_body: str | None = "mannequin") -> Path:
+                onto_body: str | None = "mannequin", sequences: list[Path] | None = None) -> Path:
     """One Blender scene: ``clip`` retargeted onto a ``body``, every estimate imported under its camera
     (image as background) and, with ``onto_body``, a body of that kind posed like it; saved atomically
-    as ``out/demo.blend`` (by :func:`datagen.blender.demo_scene.build_demo_blend`: it imports bpy)."""
+    as ``out/demo.blend`` (by :func:`datagen.blender.demo_scene.build_demo_blend`: it imports bpy); every
+    sequence file of ``sequences`` is an animated armature in the scene "PoseSynth video"."""
     from datagen.blender.demo_scene import build_demo_blend
 
     return build_demo_blend(out, records, clip, lambda message: warn(warnings, message), ESTIMATOR_NAMES, body,
-                            onto_body)
+                            onto_body, sequences or [])

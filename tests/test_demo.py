@@ -92,8 +92,15 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
 
     # the .blend: the clip's body with its action, one armature per estimate at the estimate's joints
     bpy.ops.wm.open_mainfile(filepath=str(out / "demo.blend"))
-    animated = [o for o in bpy.data.objects if o.type == "ARMATURE" and o.animation_data and o.animation_data.action]
+    animated = [o for o in bpy.data.objects if o.type == "ARMATURE" and o.animation_data and o.animation_data.action
+                and "posesynth_sequence" not in o]
     assert len(animated) == 1 and animated[0].get("posesynth_motion", "").endswith("02_01.bvh")
+    # the video step: a 4-frame rendered sequence, its mp4, B's sequence file animated in its own scene
+    assert cv2.VideoCapture(summary["outputs"]["video"]).get(cv2.CAP_PROP_FRAME_COUNT) == 4
+    seq_arms = [o for o in bpy.data.scenes["PoseSynth video"].objects
+                if o.type == "ARMATURE" and "posesynth_sequence" in o]
+    assert len(seq_arms) == 1 and seq_arms[0].animation_data.action is not None
+    assert summary["outputs"]["video_sequence"].endswith("clip.sequence.json")
     for e in summary["estimates"]:
         est = read_estimate(e["estimate"])
         arm = bpy.data.objects[e["armature"]]

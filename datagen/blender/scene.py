@@ -244,6 +244,12 @@ def _external_eye(pose: dict[str, Any], names: list[str], J: np.ndarray) -> np.n
     return -w2c[:3, :3].T @ w2c[:3, 3]
 
 
+def body_anchor(sample: SampleScene) -> tuple[np.ndarray, np.ndarray]:
+    """(pelvis (3,) world metres, horizontal unit facing) of the posed body: what an external camera aims at."""
+    names, J = sample.joint_names, sample.joints_world
+    return J[names.index("pelvis")], body_facing(J[names.index("l_hip")], J[names.index("r_hip")])
+
+
 def camera_pose(plan: dict[str, Any], sample: SampleScene) -> np.ndarray:
     """The OpenCV world-to-camera of the planned rig for the posed body."""
     names, J = sample.joint_names, sample.joints_world
@@ -292,6 +298,7 @@ class SampleStage:
         self._body: list[bpy.types.ID] = []
         self._lights: list[bpy.types.Object] = []
         self._occluders: list[bpy.types.ID] = []
+        self.occluder_info: list[dict[str, Any]] = []  # what the label records of the current occluders
         self.worlds = WorldNodes(self.scene)
         self._build_floor()
 
@@ -331,14 +338,15 @@ class SampleStage:
         from datagen.blender.occluders import place_occluders
 
         self.clear_occluders()
-        self._occluders, info = place_occluders(self.scene, occluders, world_to_camera, pelvis_world)
-        return info
+        self._occluders, self.occluder_info = place_occluders(self.scene, occluders, world_to_camera, pelvis_world)
+        return self.occluder_info
 
     def clear_occluders(self) -> None:
         """Remove the occluders (objects, meshes, materials) of the previous sample."""
         if self._occluders:
             bpy.data.batch_remove(self._occluders)
             self._occluders = []
+        self.occluder_info = []
 
     def set_floor(self, background: dict[str, Any]) -> None:
         """Show the floor (or not) with the planned colours and checker scale."""
@@ -494,9 +502,10 @@ class SampleStage:
 
     # ----------------------------------------------------------------- a sample
 
-    def build(self, plan: dict[str, Any]) -> SampleScene:
-        """The scene of ``plan``: the posed, dressed body, lights, world and floor (the occluders need the
-        camera pose: :meth:`set_occluders`)."""
+    def build(self, plan: dict[str, Any], frames: tuple[int, int] | None = None) -> SampleScene:
+        """The scene of ``plan``: the posed, dressed body, lights, world and floor. ``frames`` = (first, last)
+        mocap frames the body will be posed at (a sequence, :mod:`datagen.blender.sequence_render`): the
+        retarget covers them all. The occluders need the camera pose: :meth:`set_occluders`."""
         self.clear_occluders()
         self.clear_body()
         arm = self._new_body(plan["body"])
@@ -518,8 +527,9 @@ class SampleStage:
         # retarget a window of the clip around the frame (the foot-contact correction looks at
         # neighbouring frames; the whole clip would cost more and change nothing visible)
         window = round(RETARGET_WINDOW_S * motion.fps)
-        start = max(0, int(plan["frame"]) - window)
-        result = retarget(motion.slice(start, int(plan["frame"]) + window + 1), read_rig(arm), bone_map)
+        first, last = frames or (int(plan["frame"]), int(plan["frame"]))
+        start = max(0, min(first, int(plan["frame"])) - window)
+        result = retarget(motion.slice(start, max(last, int(plan["frame"])) + window + 1), read_rig(arm), bone_map)
         frame = int(plan["frame"]) - start
         appearance["sole_lift_m"] = lift = sole_lift(meshes)
         arm.location.z = lift  # shoes on the floor (the retarget grounds the bare feet)

@@ -167,10 +167,16 @@ def test_egocentric_sequences_render_shard_and_resume(tmp_path: Path) -> None:
 def test_external_sequence_cameras(tmp_path: Path, motion: str) -> None:
     pytest.importorskip("bpy")
     config = _seq_config(tmp_path, "external_pinhole", f'camera_motion = "{motion}"\norbit_deg_s = [20.0, 20.0]\n')
+    assert "[occluders]\np = 0.3\n" in config.read_text()
+    config.write_text(config.read_text().replace("[occluders]\np = 0.3\n", "[occluders]\np = 1.0\n"))
     out = tmp_path / "out"
     assert main(["--config", str(config), "--out", str(out), "--num", "3", "--seed", "1"]) == 0
     assert run_checker(out).returncode == 0
-    w2c = np.array([lab["camera"]["world_to_camera"] for lab in labels(out).values()])
+    labs = list(labels(out).values())
+    # the occluders of a sequence stay where its first frame put them
+    occluders = [lab["scene"]["occluders"] for lab in labs]
+    assert occluders[0]["count"] >= 1 and all(o == occluders[0] for o in occluders)
+    w2c = np.array([lab["camera"]["world_to_camera"] for lab in labs])
     if motion == "fixed":
         assert np.allclose(w2c, w2c[0])
     else:

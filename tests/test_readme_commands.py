@@ -161,6 +161,8 @@ TABLE = [
     Cmd(".venv/bin/python -m datagen.cli.video out/ego/images", check=_files("out/ego.mp4")),
     Cmd(".venv/bin/python -m pipeline estimate --estimator fisheye --image out/ego.mp4", add=["--no-progress"],
         check=lambda r: _sequence(r, "out/ego.sequence.json", "fisheye", 1)),
+    Cmd(".venv/bin/python scripts/video_sheet.py --sequence out/ego.sequence.json",
+        check=lambda r: _png(r, "out/ego_strip.png")),
     Cmd(".venv/bin/python -m datagen.cli.video out/ext/images", check=_files("out/ext.mp4")),
     Cmd(".venv/bin/python -m pipeline estimate --estimator selfocc --image out/ext.mp4", add=["--no-progress"],
         check=lambda r: _sequence(r, "out/ext.sequence.json", "selfocc", 1)),

@@ -4,7 +4,7 @@
 Usage::
 
     .venv/bin/python scripts/video_sheet.py --sequence out/clip.sequence.json [--labels out/seq]
-        [--frames 6] [--out docs/video_import_strip.png]
+        [--frames 6] [--out docs/video_import_strip.jpg]
 
 The sequence file (``python -m pipeline estimate ... --image clip.mp4 --out clip.sequence.json``)
 is imported with :func:`datagen.blender.sequence_import.import_sequence` (the animated armature under
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sequence", type=Path, required=True, help="sequence file of python -m pipeline estimate")
     ap.add_argument("--labels", type=Path, help="the dataset the video was made from (its labels, in id order)")
     ap.add_argument("--frames", type=int, default=6)
-    ap.add_argument("--out", type=Path, default=Path("docs/video_import_strip.png"))
+    ap.add_argument("--out", type=Path, default=Path("docs/video_import_strip.jpg"))
     args = ap.parse_args(argv)
     strip = render_strip(args.sequence, args.labels, args.frames)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -45,7 +45,7 @@ BLENDER_ALLOWED = (
     "scripts/screenshot_panel.py",  # renders the add-on panel inside Blender
     "scripts/derive_face_landmarks.py",  # derives the Quaternius landmarks from the mesh Blender imports
     "scripts/face_landmarks_sheet.py",  # renders docs/face_landmarks_closeups.png
-    "scripts/video_sheet.py",  # imports a sequence file as Blender does, draws docs/video_import_strip.png
+    "scripts/video_sheet.py",  # imports a sequence file as Blender does, draws docs/video_import_strip.jpg
     "scripts/bodies_sheet.py",  # renders docs/bodies_tpose_sheet.png and docs/bodies_motion_sheet.png
     "benchmarks/*.py",  # benchmarks run inside Blender (bpy module)
 )

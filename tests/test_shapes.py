@@ -245,7 +245,9 @@ def test_plans_draw_shapes_without_changing_other_draws() -> None:
         plan, plain = plan_sample(cfg, clips, 5, i), plan_sample(off, clips, 5, i)
         assert plan == plan_sample(cfg, clips, 5, i)  # deterministic
         shape = plan["body"].pop("shape")
-        assert plain["body"].pop("shape") is None and plan == plain  # every other draw is the same
+        # every other draw is the same, but the clothes: a shaped body wears an outfit of its dominant sex
+        plan["body"].pop("clothes"), plain["body"].pop("clothes")
+        assert plain["body"].pop("shape") is None and plan == plain
         kinds.add(plan["body"]["kind"])
         if plan["body"]["kind"] != "makehuman":
             assert shape is None

@@ -30,6 +30,7 @@ from typing import Any
 import bpy
 import numpy as np
 
+from datagen.blender import compat
 from datagen.blender.environment_builders import ENVIRONMENT_VERSION, build_environment
 from datagen.dataset.environments import PLACEMENT_AREA, environment_cache_dir
 
@@ -51,7 +52,7 @@ def environment_file(entry: dict[str, Any]) -> Path:
     if entry.get("file"):
         return Path(entry["file"])
     name = entry["environment"]
-    major, minor = bpy.app.version[:2]
+    major, minor = compat.BLENDER_VERSION[:2]
     path = environment_cache_dir() / f"{name}-v{ENVIRONMENT_VERSION}-blender{major}.{minor}.blend"
     if not path.is_file():
         write_environment(name, path)

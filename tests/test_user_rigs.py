@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -148,10 +149,16 @@ def test_detect_entry_is_checked(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def rig_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("bpy")
-    from tests.blender_scripts.user_rig_check import make_rigs
-
     out = tmp_path_factory.mktemp("rigs")
-    make_rigs(out)
+    # Made in a child process of this interpreter that leaves with os._exit: the bpy 4.2 wheel's glTF
+    # exporter crashes the interpreter at exit (a segfault after a complete export, also for a bare
+    # export script), which would fail the whole test run after every test passed.
+    code = ("import os, sys; from pathlib import Path; sys.path.insert(0, sys.argv[1]); import bpy; "
+            "from tests.blender_scripts.user_rig_check import make_rigs; make_rigs(Path(sys.argv[2])); "
+            "sys.stdout.flush(); sys.stderr.flush(); os._exit(0)")
+    proc = subprocess.run([sys.executable, "-c", code, str(REPO_ROOT), str(out)], capture_output=True, text=True,
+                          timeout=600, check=False)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return out
 
 

@@ -106,7 +106,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "ambient": [0.05, 0.4],       # world background strength
     },
     "background": {
-        "images_dir": "",             # folder of backplate photos (.jpg/.png) for world kind "backplate"
+        "images_dir": "",             # folder of backplate photos (.jpg/.png) for world kind "backplate" (relative:
+                                      # the config file's folder)
         "floor": True,                # a textured floor plane under the body (never under a backplate)
     },
     "world": {                        # docs/dataset.md "Worlds and occluders"
@@ -464,4 +465,7 @@ def load_config(name_or_path: str | Path | None = None,
     cfg = _merge(_merge(DEFAULTS, data, str(path)), overrides or {}, "command line")
     _resolve_body_paths(cfg, path.resolve().parent)
     _resolve_scene_paths(cfg, path.resolve().parent)
+    bg = cfg["background"]["images_dir"]
+    if isinstance(bg, str) and bg:  # relative: against the config file's folder, like body.files
+        cfg["background"]["images_dir"] = str((path.resolve().parent / Path(bg).expanduser()).resolve())
     return validate(cfg, str(path))

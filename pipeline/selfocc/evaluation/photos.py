@@ -3,7 +3,9 @@
 Readers (files in the shared data directory, read through :func:`datagen.paths.data_path`):
 
 * :func:`load_coco` - COCO person keypoints (17 joints, ``images/coco/test_coco.json``);
-* :func:`load_mpii` - MPII Human Pose in mmpose's json (16 joints, ``images/mpii/test_mpii.json``).
+* :func:`load_mpii` - MPII Human Pose in mmpose's json (16 joints, ``images/mpii/test_mpii.json``);
+* :func:`load_lspet` - LSP-extended (14 joints, ``images/lspet/joints.mat``: the photos present of
+  ``im00001.jpg`` ... ``im10000.jpg``).
 
 Each returns :class:`PhotoPerson` records in HumanEva-15 order (``datagen/mocap/skeletons/humaneva15.json``).
 Pixels are in the OpenCV convention ((0, 0) = centre of the top-left pixel):
@@ -13,12 +15,18 @@ Pixels are in the OpenCV convention ((0, 0) = centre of the top-left pixel):
   ``(x - 0.5, y - 0.5, x + w - 0.5, y + h - 0.5)``.
 * MPII (MATLAB) coordinates are 1-based: joints and centre get ``- 1``. The box is the square
   of side ``scale * 200`` px (MPII's scale = person height / 200 px) about the centre.
+* LSP-extended (MATLAB) coordinates are 1-based too (``- 1``); a joint counts as labelled where its
+  visibility flag is 1 (the others hold placeholders). LSP has no person box: the box is that of the
+  labelled joints (head top included), padded as the renders' boxes are
+  (:func:`~pipeline.selfocc.front_end.crops.box_from_joints`).
 
 Derived joints (a derived joint is labelled only when both of its sources are labelled):
 
 * COCO: pelvis = mid-hips, thorax = mid-shoulders, head = mid-ears (the same choice as the
   MediaPipe front end; see :mod:`pipeline.selfocc.front_end.mediapipe_pose` for why mid-ears matches
   the CMU ``Head`` joint of the synthetic labels).
+* LSP-extended: pelvis = mid-hips, thorax = mid-shoulders (as COCO: LSP's ``neck`` lies above the
+  shoulders), head = midpoint of neck and head_top (as MPII).
 * MPII: pelvis and thorax are MPII's own joints 6 and 7; head = midpoint of upper_neck (8) and
   head_top (9): MPII's upper_neck is the top of the neck under the chin and head_top the crown,
   so their midpoint lies at about ear height on the head's axis, like the CMU ``Head`` joint.
@@ -27,6 +35,9 @@ Normalisation lengths (pixels): ``norm_length`` = torso length |thorax - pelvis|
 torso; NaN when either is unlabelled) and, for MPII, ``head_length`` = |head_top - upper_neck|
 (PCKh@0.5 with this head segment; the official MPII PCKh uses 0.6 x the head-box diagonal, which
 this json does not hold). COCO has no head segment: ``head_length`` is NaN.
+
+PCK@0.2 here is always the torso (thorax-pelvis) variant; the LSP literature's PCK@0.2 normalises by
+the torso diagonal (a shoulder to the opposite hip), a slightly longer length.
 
 Run ``python -m pipeline.selfocc.photos --front-end mediapipe`` for the PCK table.
 """
@@ -45,7 +56,7 @@ import numpy as np
 from datagen.core.files import read_json
 from datagen.core.paths import data_path
 from pipeline.common.metrics import HUMANEVA15, group_pck
-from pipeline.selfocc.front_end.crops import box_from_coco, box_from_mpii
+from pipeline.selfocc.front_end.crops import box_from_coco, box_from_joints, box_from_mpii
 from pipeline.selfocc.front_end.types import Detection2D
 
 #: A person is kept only with at least this many labelled HumanEva-15 joints.
@@ -63,6 +74,19 @@ MPII16 = (
     "r_ankle", "r_knee", "r_hip", "l_hip", "l_knee", "l_ankle", "pelvis", "thorax",
     "upper_neck", "head_top", "r_wrist", "r_elbow", "r_shoulder", "l_shoulder", "l_elbow", "l_wrist",
 )
+
+#: LSP joint names, in LSP order (``joints.mat`` rows).
+LSP14 = (
+    "r_ankle", "r_knee", "r_hip", "l_hip", "l_knee", "l_ankle", "r_wrist", "r_elbow", "r_shoulder",
+    "l_shoulder", "l_elbow", "l_wrist", "neck", "head_top",
+)
+
+#: HumanEva-15 joint -> LSP source joints (midpoint when two).
+LSP_TO_HUMANEVA15: dict[str, tuple[str, ...]] = {
+    "pelvis": ("l_hip", "r_hip"), "thorax": ("l_shoulder", "r_shoulder"), "head": ("neck", "head_top"),
+    **{name: (name,) for name in ("l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist",
+                                  "l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle")},
+}
 
 #: HumanEva-15 joint -> COCO source keypoints (midpoint when two).
 COCO_TO_HUMANEVA15: dict[str, tuple[str, ...]] = {
@@ -95,10 +119,10 @@ class PhotoPerson:
         joints_2d: (15, 2) float64 pixels; NaN where unlabelled.
         visible: (15,) bool, True where the joint is labelled (COCO v > 0, MPII joints_vis = 1;
             for a derived joint, both sources labelled). Labelled-but-occluded joints count.
-        source: ``"coco"`` or ``"mpii"``.
+        source: ``"coco"``, ``"mpii"`` or ``"lspet"``.
         norm_length: torso length |thorax - pelvis|, pixels (NaN when not labelled).
         head_length: head segment |head_top - upper_neck|, pixels (MPII; NaN for COCO).
-        person_id: the annotation id (COCO) or the index in the json (MPII).
+        person_id: the annotation id (COCO), the index in the json (MPII) or the image number (LSP).
     """
 
     image_path: Path
@@ -226,6 +250,47 @@ def load_mpii(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
     return out
 
 
+def load_lspet(path: str | Path | None = None, min_labelled: int = MIN_LABELLED,
+               skipped: list[dict[str, Any]] | None = None) -> list[PhotoPerson]:
+    """Read LSP-extended ``joints.mat`` (``joints``: 14 x 3 x N, rows x, y, visible) in HumanEva-15.
+
+    Image ``k`` (1-based) is ``imKKKKK.jpg`` next to the file; columns whose image is absent are left
+    out (not reported as skipped). Arguments and return as for :func:`load_coco` (default path
+    ``data_path("images/lspet/joints.mat")``); one person per photo, in image order.
+    """
+    from scipy.io import loadmat
+    from scipy.io.matlab import MatReadError
+
+    path = Path(path) if path is not None else data_path("images/lspet/joints.mat")
+    try:
+        mat = loadmat(str(path))
+    except (OSError, ValueError, MatReadError) as exc:
+        raise ValueError(f"{path}: not a readable MATLAB file: {exc}") from None
+    joints = mat.get("joints")
+    if joints is None:
+        raise ValueError(f"{path}: no 'joints' variable")
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[:2] != (14, 3):
+        raise ValueError(f"{path}: 'joints' must be 14 x 3 x N (x, y, visible per LSP joint), got {joints.shape}")
+    out: list[PhotoPerson] = []
+    for k in range(joints.shape[2]):
+        image = path.parent / f"im{k + 1:05d}.jpg"
+        if not image.is_file():
+            continue
+        xy, labelled = joints[:, :2, k] - 1.0, joints[:, 2, k] > 0.5  # MATLAB 1-based -> OpenCV pixel centres
+        mapped, visible = _map_joints(xy, labelled, LSP14, LSP_TO_HUMANEVA15)
+        if int(visible.sum()) < min_labelled:
+            if skipped is not None:
+                skipped.append({"source": "lspet", "person_id": k + 1, "labelled": int(visible.sum()),
+                                "reason": f"< {min_labelled} labelled joints"})
+            continue
+        out.append(PhotoPerson(
+            image_path=image, box=box_from_joints(xy, labelled), joints_2d=mapped, visible=visible,
+            source="lspet", norm_length=_torso(mapped, visible), head_length=math.nan, person_id=k + 1,
+        ))
+    return out
+
+
 def _finite_or_none(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
 
@@ -292,10 +357,10 @@ def evaluate_photos(detector: Detector, persons: Sequence[PhotoPerson]) -> dict[
 
 
 def pck_rows(result: dict[str, Any], label: str) -> dict[str, dict[str, Any]]:
-    """Table rows for one :func:`evaluate_photos` result: COCO and MPII PCK@0.2 torso, MPII PCKh@0.5."""
+    """Table rows for one :func:`evaluate_photos` result: LSPET, COCO and MPII PCK@0.2 torso, MPII PCKh@0.5."""
     rows: dict[str, dict[str, Any]] = {}
     src = np.asarray(result["source"])
-    for name in ("coco", "mpii"):
+    for name in ("lspet", "coco", "mpii"):
         sel = src == name
         if not sel.any():
             continue

@@ -69,7 +69,7 @@ def test_lspet_oracle_detector_scores_one() -> None:
 def test_lspet_bad_file_is_named(tmp_path: Path) -> None:
     bad = tmp_path / "joints.mat"
     bad.write_bytes(b"not a mat file")
-    with pytest.raises(ValueError, match="joints.mat"):
+    with pytest.raises(ValueError, match=r"joints\.mat"):
         load_lspet(bad)
 
 

@@ -395,26 +395,29 @@ def test_cli_evaluate_writes_the_report(cli_model, tmp_path) -> None:
     assert rc == 0, err
     rows = {r.split(",")[0]: r for r in (rep / "results.csv").read_text().splitlines()[1:]}
     assert set(rows) == {"mocap_gt2d", "mocap_gt2d_noise", "mocap_gt2d_noviews", "mocap_gt2d_noise_noviews",
-                         "render_gt2d"}
+                         "render_gt2d", "render_gt2d_level"}
     import csv
 
     table = {r["setting"]: r for r in csv.DictReader(io.StringIO((rep / "results.csv").read_text()))}
     assert int(table["mocap_gt2d"]["n"]) == 8 and int(table["render_gt2d"]["n"]) == 2
-    # the render row recomputed here from the dataset's labels
+    # the render rows recomputed here from the dataset's labels: intrinsics only (level), and with the pose
     from pipeline.common.dataset import PoseDataset
 
     model = load_stage3d(model_dir)
     pd = PoseDataset(ds, joint_set="humaneva15", load_images=False)
-    errs = []
+    errs: dict[str, list[float]] = {"render_gt2d": [], "render_gt2d_level": []}
     for i in range(len(pd)):
         s = pd[i]
         if s["camera_model"] != "pinhole":
             continue
         fx, fy, cx, cy = (float(v) for v in s["intrinsics"][:4])
-        e = model.estimate(s["joints_2d"].numpy().astype(np.float64),
-                           {"model": "pinhole", "fx": fx, "fy": fy, "cx": cx, "cy": cy})
-        errs.append(np.linalg.norm(e.joints_3d_cam - s["joints_3d_cam"].numpy(), axis=1).mean() * 1000)
-    assert math.isclose(float(table["render_gt2d"]["mpjpe_mm"]), float(np.mean(errs)), abs_tol=0.05)
+        cam = {"model": "pinhole", "fx": fx, "fy": fy, "cx": cx, "cy": cy}
+        pose = {**cam, "world_to_camera": pd.label(i)["camera"]["world_to_camera"]}
+        for name, c in (("render_gt2d_level", cam), ("render_gt2d", pose)):
+            e = model.estimate(s["joints_2d"].numpy().astype(np.float64), c)
+            errs[name].append(np.linalg.norm(e.joints_3d_cam - s["joints_3d_cam"].numpy(), axis=1).mean() * 1000)
+    for name, e in errs.items():
+        assert math.isclose(float(table[name]["mpjpe_mm"]), float(np.mean(e)), abs_tol=0.05), name
     assert float(table["mocap_gt2d"]["aligned_mm"]) <= float(table["mocap_gt2d"]["mpjpe_mm"])
     text = (rep / "report.md").read_text()
     assert "75.1" in text and "held-out" in text and "| render_gt2d |" in text and "Per true view class" in text

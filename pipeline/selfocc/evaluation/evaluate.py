@@ -11,7 +11,10 @@ Settings (each a :class:`SettingResult`; errors in millimetres, OpenCV camera fr
   lift from the input view alone, :meth:`pipeline.selfocc.stage3d.estimator.SelfOcc3D.estimate` with
   ``synthetic_views=False``);
 * ``render_gt2d`` — a rendered PoseSynth dataset (e.g. ``out/selfocc_test``), the labels' 2D
-  joints as input, lifted with each sample's own pinhole camera;
+  joints as input, lifted with each sample's own camera: its intrinsics and its pose above the
+  floor (elevation, roll and the floor-contact distance, :mod:`pipeline.selfocc.stage3d.placement`);
+* ``render_gt2d_level`` — the same with the intrinsics only (the paper's level camera and
+  bone-length distance: the ablation of the camera pose);
 * ``render_<front end>`` — the same images through a 2D front end
   (:func:`pipeline.selfocc.front_end.detect.detect_2d`: ``parts``, ``parts+selfocc``, ``mediapipe``)
   in a box around the labelled joints, then the 3D stage.
@@ -295,7 +298,7 @@ def _evaluate_setting(setting: str, runners: dict[str, Callable[..., Any]], mode
     """Sample ``s`` in one setting: ``(errors, aligned errors, estimated view, s 3D, s total)``; None (and
     a line in ``fails``) when the front end or the 3D stage gives no result."""
     t0 = time.perf_counter()
-    if setting == "gt2d":
+    if setting in ("gt2d", "gt2d_level"):
         px = gt2d
     else:
         try:
@@ -314,7 +317,7 @@ def _evaluate_setting(setting: str, runners: dict[str, Callable[..., Any]], mode
             return None
     t1 = time.perf_counter()
     try:
-        est = model.estimate(px, cam)
+        est = model.estimate(px, cam, camera_pose=setting != "gt2d_level")
     except (ValueError, np.linalg.LinAlgError) as exc:
         fails[setting].append(f"{s['id']}: 3D stage: {exc}")
         return None
@@ -356,7 +359,7 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
         raise ValueError(f"{root}: joint set {ds.joint_names} differs from the model's {model.joint_names_}")
     notes: list[str] = []
     runners = _front_end_runners(front_ends, front_end_dir, notes)
-    settings = ["gt2d", *runners]
+    settings = ["gt2d", "gt2d_level", *runners]
     rows: dict[str, list[tuple]] = {s: [] for s in settings}
     fails: dict[str, list[str]] = {s: [] for s in settings}
     low = dict.fromkeys(settings, 0)
@@ -376,7 +379,7 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
         body = str((label.get("body") or {}).get("kind", "?"))
         b = model.bones_
         body_lengths.setdefault(body, []).append(np.linalg.norm(gt[b[:, 1]] - gt[b[:, 0]], axis=1))
-        cam = _pinhole_of(s)
+        cam = {**_pinhole_of(s), "world_to_camera": T.tolist()}  # the label's camera: intrinsics and pose
         gt2d = s["joints_2d"].numpy().astype(np.float64)
         W, H = cam["width"], cam["height"]
         rgb = None
@@ -398,10 +401,14 @@ def evaluate_dataset(model: SelfOcc3D, root: str | Path, front_ends: Sequence[st
     name = Path(root).name
     out = []
     for setting in settings:
-        desc = ("rendered images, labelled 2D joints (ground truth) as input" if setting == "gt2d" else
-                f"rendered images, 2D from front end '{setting}' (box: labelled joints' bbox, padded as in "
-                "training, part_detector.box_from_joints)")
-        short = "labelled 2D (ground truth)" if setting == "gt2d" else f"front end {setting}"
+        desc = {"gt2d": "rendered images, labelled 2D joints (ground truth) as input, the label's camera "
+                        "(intrinsics and pose)",
+                "gt2d_level": "rendered images, labelled 2D joints, the label's intrinsics only (level camera, "
+                              "bone-length distance: the paper's 3D stage)"}.get(
+            setting, f"rendered images, 2D from front end '{setting}' (box: labelled joints' bbox, padded as in "
+                     "training, part_detector.box_from_joints), the label's camera")
+        short = {"gt2d": "labelled 2D (ground truth)", "gt2d_level": "labelled 2D, level camera"}.get(
+            setting, f"front end {setting}")
         out.append(_result(f"render_{setting}", desc, f"{name} ({used} pinhole renders of held-out clips)",
                            list(ds.joint_names), rows[setting], fails[setting], low[setting], model.n_views_, short))
     return out, notes

@@ -14,7 +14,11 @@ Per image (:meth:`SelfOcc3D.estimate`):
 3. the skeleton, normalised with that view's base skeleton, seeds the cascaded TGP, which
    yields the other views one step at a time (section 3.2.2, Algorithm 1), lazily;
 4. :func:`pipeline.selfocc.stage3d.lift.lift` makes the 3D pose (section 3.3), consuming only the
-   synthetic views it needs.
+   synthetic views it needs;
+5. where the camera's pose is known (``world_to_camera`` in the camera spec: a label's camera), the
+   virtual camera of step 1 is levelled with the world's up instead of assuming a level camera
+   (the camera's elevation and roll), and the pose's distance is refined from the floor contact
+   (:mod:`pipeline.selfocc.stage3d.placement`; not in the paper).
 
 ``python -m pipeline.selfocc.stage3d`` fits on the training clips, evaluates on the held-out
 clips (:data:`pipeline.selfocc.stage3d.data.HELD_OUT_CLIPS`) and prints seconds per image.
@@ -32,7 +36,8 @@ import numpy as np
 from datagen.core.cameras import CameraModel, Pinhole, from_dict
 from pipeline.common.metrics import mpjpe, procrustes_align
 from pipeline.selfocc.stage3d import data
-from pipeline.selfocc.stage3d.lift import BoneAngleLimits, LiftResult, centred_pixels, lift
+from pipeline.selfocc.stage3d.lift import BoneAngleLimits, LiftResult, camera_up, centred_pixels, lift
+from pipeline.selfocc.stage3d.placement import FloorPrior, floor_scale, fuse_scales
 from pipeline.selfocc.stage3d.twin_gp import CascadedTGP
 from pipeline.selfocc.stage3d.view_classifier import ViewClassifier, circular_view_error
 
@@ -82,6 +87,9 @@ class Estimate3D:
         lift: the :class:`~pipeline.selfocc.stage3d.lift.LiftResult`.
         seconds: wall time of each part (``classify``, ``cascade``, ``lift``, ``total``).
         joint_names: the joint names; joints_2d: ``(J, 2)`` the input pixels; camera: its spec dict.
+        placement: ``{"scale", "by"}``: the factor applied along the rays to the bone-length placement
+            and the cue that set it (``"lengths"`` or ``"floor+lengths"``), plus ``"camera_pose"``:
+            whether the camera's elevation and roll were used.
     """
 
     joints_3d_cam: np.ndarray
@@ -93,6 +101,7 @@ class Estimate3D:
     joint_names: list[str] = field(default_factory=list)
     joints_2d: np.ndarray | None = None
     camera: dict[str, Any] = field(default_factory=dict)
+    placement: dict[str, Any] = field(default_factory=dict)
 
     def to_estimate(self, image: str | None = None) -> dict[str, Any]:
         """The DESIGN.md "Estimate file" dict (``scores`` null: the 2D front end gives confidences).
@@ -112,6 +121,7 @@ class Estimate3D:
             "view_class": int(self.view),
             "view_azimuth_deg": 360.0 * self.view / n,
             "view_posterior": np.asarray(self.view_posterior).tolist(),
+            "placement": dict(self.placement),
         }
 
 
@@ -145,24 +155,31 @@ class SelfOcc3D:
         self.model_lengths_ = data.mean_bone_lengths(train.poses_body, train.bones)
         return self
 
-    def classify(self, pixels: np.ndarray, K: np.ndarray) -> tuple[int, np.ndarray]:
-        """View class and posterior ``(V,)`` of 2D joints (pixels) seen with intrinsics ``K``."""
-        pc = centred_pixels(pixels, K, self.root_)
+    def classify(self, pixels: np.ndarray, K: np.ndarray, up: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """View class and posterior ``(V,)`` of 2D joints (pixels) seen with intrinsics ``K`` (and the world's
+        ``up`` in the camera frame; None: a level camera)."""
+        pc = centred_pixels(pixels, K, self.root_, up)
         feats = data.normalise(pc, self.bones_, self.global_base_, self.root_)[0]
         labels, post = self.classifier_.classify(feats[None])
         return int(labels[0]), post[0]
 
     def estimate(self, pixels: np.ndarray, camera: dict[str, Any] | CameraModel, view: int | None = None,
-                 synthetic_views: bool = True) -> Estimate3D:
+                 synthetic_views: bool = True, camera_pose: bool = True,
+                 floor_prior: FloorPrior | None = None) -> Estimate3D:
         """3D pose of one image's 2D joints ``(J, 2)`` (pixels, OpenCV convention).
 
         Args:
             pixels: the 15 joints in :data:`pipeline.selfocc.stage3d.data.JOINT_SET` order, all finite.
-            camera: pinhole intrinsics (spec dict or model); the camera is assumed level.
+            camera: pinhole intrinsics (spec dict or model). A spec dict with ``world_to_camera`` (4x4,
+                world Z up, floor at Z = 0: a label's camera) gives the camera's pose; without it the
+                camera is assumed level.
             view: known view class (skips the classifier), or None.
             synthetic_views: False = ablation without synthetic views: the lift uses the input
                 view alone (bone lengths of the 3D model, signs from the bone-angle limits where
                 they decide, else the factorisation's default +1), no cascade is run.
+            camera_pose: use ``world_to_camera`` when the spec has it (False: the paper's level camera
+                and bone-length distance even then).
+            floor_prior: priors of the floor-contact distance (None: :class:`FloorPrior`'s defaults).
 
         Raises:
             ValueError: pixels of the wrong shape or not finite, a non-pinhole camera, or a
@@ -172,6 +189,8 @@ class SelfOcc3D:
         if not isinstance(cam, Pinhole):
             raise ValueError(f"the 3D stage needs a pinhole camera, got {cam.model!r}")
         K = cam.intrinsic_matrix()
+        w2c = camera.get("world_to_camera") if camera_pose and isinstance(camera, dict) else None
+        up = camera_up(w2c)
         pixels = np.asarray(pixels, dtype=np.float64)
         if pixels.shape != (self.n_joints_, 2):
             raise ValueError(f"2D joints must be ({self.n_joints_}, 2) pixels, got shape {pixels.shape}")
@@ -183,11 +202,11 @@ class SelfOcc3D:
             raise ValueError("all 2D joints are on one point; no skeleton to lift")
         t0 = time.perf_counter()
         if view is None:
-            view, post = self.classify(pixels, K)
+            view, post = self.classify(pixels, K, up)
         else:
             post = np.eye(self.n_views_)[view % self.n_views_]
         t1 = time.perf_counter()
-        pc = centred_pixels(pixels, K, self.root_)
+        pc = centred_pixels(pixels, K, self.root_, up)
         z0 = data.normalise(pc, self.bones_, self.base_[view], self.root_)[0]
         synthetic: dict[int, np.ndarray] = {}
         cascade_time = [0.0]
@@ -209,13 +228,20 @@ class SelfOcc3D:
         res = lift(pixels, K, view, views() if synthetic_views else iter(()), self.bones_, self.model_lengths_,
                    self.limits_, n_views=self.n_views_, root=self.root_, n_factorisation_views=c.n_factorisation_views,
                    tol_deg=c.tol_deg, length_source=c.length_source if synthetic_views else "model",
-                   perspective_passes=c.perspective_passes)
+                   perspective_passes=c.perspective_passes, up=up)
+        scale, placed_by = 1.0, "lengths"
+        if w2c is not None:
+            floor_prior = floor_prior or FloorPrior()
+            ankles = [self.joint_names_.index(n) for n in ("l_ankle", "r_ankle") if n in self.joint_names_]
+            scale, placed_by = fuse_scales(floor_scale(res.joints_3d_cam, np.asarray(w2c), ankles, floor_prior),
+                                           floor_prior)
         t2 = time.perf_counter()
         seconds = {"classify": t1 - t0, "cascade": cascade_time[0], "lift": t2 - t1 - cascade_time[0],
                    "total": t2 - t0}
-        return Estimate3D(joints_3d_cam=res.joints_3d_cam, view=view, view_posterior=post, synthetic=synthetic,
+        return Estimate3D(joints_3d_cam=res.joints_3d_cam * scale, view=view, view_posterior=post, synthetic=synthetic,
                           lift=res, seconds=seconds, joint_names=list(self.joint_names_), joints_2d=pixels.copy(),
-                          camera=cam.to_dict())
+                          camera=cam.to_dict(), placement={"scale": float(scale), "by": placed_by,
+                                                           "camera_pose": w2c is not None})
 
 
 def evaluate(model: SelfOcc3D, test: data.ViewSet, views: Sequence[int] | None = None,

@@ -145,13 +145,16 @@ def body_to_view_rotation(view: int, n_views: int = N_VIEWS) -> np.ndarray:
 # --------------------------------------------------------------------------- step 0: the virtual camera
 
 
-def centre_on_root(pixels: np.ndarray, K: np.ndarray, root: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def centre_on_root(pixels: np.ndarray, K: np.ndarray, root: int = 0, up: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Normalised coordinates ``(J, 2)`` in the level virtual camera looking at the root, and its rotation.
 
     Args:
         pixels: ``(J, 2)`` joints, pixels.
         K: 3x3 intrinsics.
         root: root joint index.
+        up: the world's up direction in the real camera's OpenCV frame (:func:`camera_up`); None: the
+            camera is level (up = -y).
 
     Returns:
         ``n (J, 2)`` = ``(x / z, y / z)`` of each joint's ray in the virtual camera (root at 0) and
@@ -160,7 +163,7 @@ def centre_on_root(pixels: np.ndarray, K: np.ndarray, root: int = 0) -> tuple[np
     uv1 = np.concatenate([np.asarray(pixels, dtype=np.float64), np.ones((len(pixels), 1))], axis=1)
     rays = np.linalg.solve(K, uv1.T).T
     z = rays[root] / np.linalg.norm(rays[root])
-    up = np.array([0.0, -1.0, 0.0])  # world up in a level OpenCV camera
+    up = np.array([0.0, -1.0, 0.0]) if up is None else np.asarray(up, dtype=np.float64)  # -y: a level camera
     x = np.cross(z, up)
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
@@ -169,9 +172,17 @@ def centre_on_root(pixels: np.ndarray, K: np.ndarray, root: int = 0) -> tuple[np
     return r[:, :2] / r[:, 2:3], R_c
 
 
-def centred_pixels(pixels: np.ndarray, K: np.ndarray, root: int = 0) -> np.ndarray:
-    """The joints as the virtual camera of :func:`centre_on_root` (same ``K``) images them, pixels."""
-    n, _ = centre_on_root(pixels, K, root)
+def camera_up(world_to_camera: np.ndarray | None) -> np.ndarray | None:
+    """The world's up (+Z) in the OpenCV frame of a camera with this 4x4 (or 3x4) world-to-camera; None for None."""
+    if world_to_camera is None:
+        return None
+    R = np.asarray(world_to_camera, dtype=np.float64)[:3, :3]
+    return R[:, 2] / np.linalg.norm(R[:, 2])
+
+
+def centred_pixels(pixels: np.ndarray, K: np.ndarray, root: int = 0, up: np.ndarray | None = None) -> np.ndarray:
+    """The joints as the virtual camera of :func:`centre_on_root` (same ``K``, ``up``) images them, pixels."""
+    n, _ = centre_on_root(pixels, K, root, up)
     return n @ K[:2, :2].T + K[:2, 2]
 
 
@@ -491,7 +502,7 @@ def lift(pixels: np.ndarray, K: np.ndarray, view: int, synthetic_views: Iterable
          bones: np.ndarray, model_lengths_m: np.ndarray, limits: BoneAngleLimits | None = None, *,
          n_views: int = N_VIEWS, root: int = 0, n_factorisation_views: int = 8, tol_deg: float = 30.0,
          length_source: str = "factorised", length_clip: tuple[float, float] = (0.6, 1.6),
-         perspective_passes: int = 2) -> LiftResult:
+         perspective_passes: int = 2, up: np.ndarray | None = None) -> LiftResult:
     """3D pose from the initial 2D pose and synthetic views (module docstring, steps 0-4).
 
     Args:
@@ -515,11 +526,13 @@ def lift(pixels: np.ndarray, K: np.ndarray, view: int, synthetic_views: Iterable
             views are corrected for perspective with the reconstructed depths (the synthetic
             views are taken as seen from the input camera's distance) and the factorisation and
             borrowing are repeated on the views already consumed. 1 = no correction.
+        up: the world's up in the input camera's frame (:func:`camera_up`: elevation and roll); None:
+            a level camera.
     """
     if length_source not in ("factorised", "model"):
         raise ValueError(f"length_source={length_source!r} must be 'factorised' or 'model'")
     model_lengths_m = np.asarray(model_lengths_m, dtype=np.float64)
-    n_obs, R_c = centre_on_root(pixels, K, root)
+    n_obs, R_c = centre_on_root(pixels, K, root, up)
     n_obs = n_obs - n_obs[root]
     it: Iterator[tuple[int, np.ndarray]] = iter(synthetic_views)
     views: list[_View] = []

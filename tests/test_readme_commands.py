@@ -204,6 +204,12 @@ TABLE = [
              "--clips", *SELFOCC_TRAIN_CLIPS[:4]],  # a fixed sample: the test must not grow with the data folder
         check=_files("{tmp}/selfocc_model/stage3d.npz", "{tmp}/selfocc_model/stage3d.json")),
     Cmd(".venv/bin/python -m pipeline.selfocc.photos --front-end mediapipe", check=_printed("PCK")),
+    Cmd(".venv/bin/python -m pipeline.selfocc.realism --out out/realism --report docs/realism_report.md",
+        set={"--out": "{tmp}/out/realism", "--report": "{tmp}/realism_report.md"},
+        add=["--renders", "2", "--steps", "2", "--batch-size", "2", "--max-photos", "1", "--arms", "a_plain",
+             "b_full", "--no-mediapipe"],
+        check=_files("{tmp}/realism_report.md", "{tmp}/realism_report_per_group.png",
+                     "{tmp}/out/realism/realism.json")),
     # add-on
     Cmd(".venv/bin/python addon/build.py --out dist/",
         check=lambda r: assert_one_zip(r.path("dist"))),

@@ -60,8 +60,8 @@ def goals(summary: Mapping[str, Any]) -> list[str]:
     if "a_plain" in arms and "b_full" in arms:
         for source, title in PHOTO_SETS:
             a, b = _total(arms["a_plain"], source), _total(arms["b_full"], source)
-            ratio = b / a if a > 0 else math.inf
-            met = "met" if ratio >= 2.0 else "not met"
+            ratio = b / a if a > 0 else math.nan
+            met = "met" if ratio >= 2.0 else "not met" if a > 0 else "undefined: (a) scores 0"
             gap = (f"; MediaPipe {_pct(_total(mp, source))}, gap {100 * (_total(mp, source) - b):.1f} PCK "
                    f"({'within' if _total(mp, source) - b <= 0.2 else 'not within'} 20)") if mp else ""
             lines.append(f"* {title}: (a) {_pct(a)}, (b) {_pct(b)}: (b) / (a) = {ratio:.2f} "
@@ -108,7 +108,7 @@ def per_group_figure(summary: Mapping[str, Any], path: Path) -> Path:
     ax.set_xticks(x, [g.capitalize() for g in GROUPS] + ["Total"])
     ax.set_ylabel("PCK@0.2 (torso), %")
     ax.set_ylim(0, 100)
-    ax.set_title("Part detector trained on 1 arm of renders each, scored on LSP-extended photos")
+    ax.set_title("One part detector per arm of training renders, scored on the LSP-extended photos")
     ax.legend(fontsize=8, ncol=3, loc="upper right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -45,6 +45,16 @@ def synthetic_table(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _training_samples(model_dir: Path) -> str:
+    """How many renders the part detector in ``model_dir`` was trained on (its json), or ``"?"``."""
+    import json
+
+    try:
+        return str(json.loads((model_dir / "part_detector.json").read_text())["data"]["samples"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return "?"
+
+
 def run(data: Path, model_dir: Path, report: Path, front_ends: Sequence[str] = FRONT_ENDS,
         progress: bool = True) -> dict[str, Any]:
     """Evaluate, write ``pck.md`` / ``pck.csv``; returns the synthetic result and the photo rows."""
@@ -70,8 +80,8 @@ def run(data: Path, model_dir: Path, report: Path, front_ends: Sequence[str] = F
         f"{len(skipped)} skipped for lacking labels)", "",
         pck_table_markdown(photo_rows),
         "Low-confidence flags on the photos: " + ", ".join(f"{fe} {n}/{len(persons)}" for fe, n in low.items())
-        + ". The part detector was trained on 160 renders of two synthetic bodies only, so it does "
-          "not transfer to real photos (it flags them low-confidence); MediaPipe's BlazePose, trained on real "
+        + f". The part detector was trained on {_training_samples(model_dir)} renders of synthetic bodies only "
+          "(docs/realism_report.md measures how far that transfers); MediaPipe's BlazePose, trained on real "
           "images, is the front end to use on photos.", "",
     ]
     report.mkdir(parents=True, exist_ok=True)

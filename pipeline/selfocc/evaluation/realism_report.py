@@ -166,6 +166,13 @@ def write_report(summary: Mapping[str, Any], out: Path, report: Path, command: s
         + ", ".join(f"{title} {counts[src]} persons ({n_skipped[src]} skipped: fewer than 8 labelled joints)"
                     for src, title in PHOTO_SETS) + ". LSP-extended is the main figure.", "",
         "## Goals", "", *goals(summary), "",
+        "How to read them: the COCO and MPII sets are small "
+        f"({counts['coco']} and {counts['mpii']} persons: one joint group of one person moves their totals by "
+        "several points), LSP-extended is the figure with weight. The recipe is deliberately fixed and small "
+        "(a CPU budget): its ResNet-18 trunk starts from random weights (no ImageNet weights can be fetched "
+        "here), so everything it knows about images comes from the renders; LSP-extended's athletes in "
+        "acrobatic poses, at low resolution and JPEG quality, are far from both the CMU motions and the "
+        "renders. MediaPipe, trained on real photos, is the ceiling on the same persons.", "",
         "## PCK@0.2 on LSP-extended (per joint group) and the other photo sets' totals", "",
         main_table(summary), f"![PCK per joint group on LSP-extended]({figure.name})", "",
         "## Every photo set", "", *sections,

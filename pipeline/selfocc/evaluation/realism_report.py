@@ -145,6 +145,8 @@ def write_report(summary: Mapping[str, Any], out: Path, report: Path, command: s
     atomic_write_text(stem.parent / f"{stem.name}_per_joint.csv", per_joint_csv(summary))
     first = next(iter(summary["arms"].values()))
     counts = {src: (_row(first, src) or {}).get("n_persons", 0) for src, _ in PHOTO_SETS}
+    main_row = _row(first, MAIN_SET) or {"n_persons": 0, "n_persons_no_norm": 0}
+    scored = main_row["n_persons"] - main_row["n_persons_no_norm"]
     n_skipped = {src: sum(s["source"] == src for s in summary["skipped"]) for src, _ in PHOTO_SETS}
     sections = []
     for source, title in PHOTO_SETS:
@@ -164,7 +166,9 @@ def write_report(summary: Mapping[str, Any], out: Path, report: Path, command: s
         "joints' box) as PCK@0.2 with the torso (thorax-pelvis) as the length, left and right pooled per "
         "joint group, Total = the mean of the groups. Photos: "
         + ", ".join(f"{title} {counts[src]} persons ({n_skipped[src]} skipped: fewer than 8 labelled joints)"
-                    for src, title in PHOTO_SETS) + ". LSP-extended is the main figure.", "",
+                    for src, title in PHOTO_SETS) + "; a person counts where its torso length is defined "
+        f"(both shoulders and both hips labelled: the tables' persons column, {scored} of LSP-extended's). "
+        "LSP-extended is the main figure.", "",
         "## Goals", "", *goals(summary), "",
         "How to read them: the COCO and MPII sets are small "
         f"({counts['coco']} and {counts['mpii']} persons: one joint group of one person moves their totals by "

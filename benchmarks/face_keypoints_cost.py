@@ -15,7 +15,6 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -23,24 +22,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-
-def lbs_points(arm: Any, mesh_obj: Any, landmarks: dict[str, Any]) -> np.ndarray:
-    """Landmarks by linear blend skinning in numpy (world metres; the armature object is the identity)."""
-    groups = {g.index: g.name for g in mesh_obj.vertex_groups}
-    out = []
-    for lm in landmarks.values():
-        p = np.zeros(3)
-        for vid, w in zip(lm.vertices, lm.weights, strict=True):
-            v = mesh_obj.data.vertices[vid]
-            acc, total = np.zeros(4), 0.0
-            for g in v.groups:
-                pb = arm.pose.bones[groups[g.group]]
-                M = np.array(pb.matrix) @ np.linalg.inv(np.array(pb.bone.matrix_local))
-                acc += g.weight * (M @ np.array([*v.co, 1.0]))
-                total += g.weight
-            p += w * acc[:3] / total
-        out.append(p)
-    return np.array(out)
+from tests.skinning_oracle import lbs_points  # noqa: E402  (the numpy skinning the tests use as their oracle)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     import bpy  # noqa: F401  (first: the wheel puts Blender's own modules on the path)
 
+    from datagen.blender.clothes import skin_meshes
     from datagen.blender.landmarks import body_landmarks, face_keypoints
     from datagen.blender.scene import SampleStage
     from datagen.dataset.config import load_config
@@ -65,10 +48,10 @@ def main(argv: list[str] | None = None) -> int:
         times = []
         for _ in range(args.repeats):
             t = time.perf_counter()
-            _, P, source = face_keypoints(s.armature, s.meshes, s.bone_map)
+            _, P, source = face_keypoints(s.armature, skin_meshes(s.meshes), s.bone_map)
             times.append(time.perf_counter() - t)
         t = time.perf_counter()
-        ref = lbs_points(s.armature, s.meshes[0], body_landmarks(s.armature, s.bone_map)[0])
+        ref = lbs_points(s.armature, skin_meshes(s.meshes)[0], body_landmarks(s.armature, s.bone_map)[0])
         t_lbs = time.perf_counter() - t
         print(f"{kind}: {len(s.meshes[0].data.vertices)} vertices, landmarks from {source}; face_keypoints "
               f"median {1e3 * np.median(times):.2f} ms (max {1e3 * max(times):.2f}); python LBS of the landmark "

@@ -373,6 +373,7 @@ def test_posed_landmarks_equal_linear_blend_skinning() -> None:
 
     from datagen.blender import bodies
     from datagen.blender.landmarks import body_landmarks, face_keypoints
+    from tests.skinning_oracle import lbs_points
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     for kind in ("mannequin", "makehuman"):
@@ -382,18 +383,7 @@ def test_posed_landmarks_equal_linear_blend_skinning() -> None:
         bm = bodies.bone_map_of(arm)
         _, P, _ = face_keypoints(arm, meshes, bm)
         lms, _ = body_landmarks(arm, bm)
-        m = meshes[0]
-        groups = {g.index: g.name for g in m.vertex_groups}
+        ref = lbs_points(arm, meshes[0], lms)
         for k, lm in enumerate(lms.values()):
-            p = np.zeros(3)
-            for vid, w in zip(lm.vertices, lm.weights, strict=True):
-                v = m.data.vertices[vid]
-                acc, total = np.zeros(4), 0.0
-                for g in v.groups:
-                    pb = arm.pose.bones[groups[g.group]]
-                    M = np.array(pb.matrix) @ np.linalg.inv(np.array(pb.bone.matrix_local))
-                    acc += g.weight * (M @ np.array([*v.co, 1.0]))
-                    total += g.weight
-                p += w * acc[:3] / total
-            assert np.linalg.norm(p - P[k]) < 1e-5, (kind, lm.name)
+            assert np.linalg.norm(ref[k] - P[k]) < 1e-5, (kind, lm.name)
         assert math.isfinite(float(P.sum()))

@@ -209,6 +209,11 @@ def items(names: Sequence[str], data_dir: str | Path | None = None) -> list[Clot
     return [load_clothes(n, str(data_dir) if data_dir is not None else None) for n in names]
 
 
+def skin_meshes(meshes: list[bpy.types.Object]) -> list[bpy.types.Object]:
+    """The body's own meshes among a body's meshes (the garments left out)."""
+    return [m for m in meshes if CLOTHES_PROP not in m]
+
+
 __all__ = [
     "CLOTHES_PROP",
     "HIDDEN_GROUP",
@@ -220,6 +225,7 @@ __all__ = [
     "hide_covered_skin",
     "items",
     "refit",
+    "skin_meshes",
     "source_index",
     "texture_material",
 ]

@@ -226,11 +226,17 @@ def armature_joints(arm_obj: bpy.types.Object, world: bool = True) -> tuple[list
     """
     est = json.loads(arm_obj[ESTIMATE_PROP])
     names = list(est["joint_names"])
-    tails = np.array([np.array(arm_obj.data.bones[n].tail_local) for n in names])
+    return names, tails_in_frame(arm_obj, np.array([np.array(arm_obj.data.bones[n].tail_local) for n in names]),
+                                 world)
+
+
+def tails_in_frame(arm_obj: bpy.types.Object, tails: np.ndarray, world: bool) -> np.ndarray:
+    """Armature-space points ``(J, 3)`` of an estimate or sequence armature (parented to its camera, whose
+    Blender axes it uses) in Blender world coordinates (``world``) or in the OpenCV camera frame, metres."""
     if not world:
-        return names, tails @ CV_TO_BLENDER_CAMERA[:3, :3].T
+        return tails @ CV_TO_BLENDER_CAMERA[:3, :3].T
     M = np.array(arm_obj.matrix_world)
-    return names, tails @ M[:3, :3].T + M[:3, 3]
+    return tails @ M[:3, :3].T + M[:3, 3]
 
 __all__ = [
     "CAMERA_PROP",
@@ -239,4 +245,5 @@ __all__ = [
     "armature_joints",
     "camera_model_of",
     "import_estimate",
+    "tails_in_frame",
 ]

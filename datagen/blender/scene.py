@@ -92,7 +92,7 @@ def sole_lift(meshes: list[bpy.types.Object]) -> float:
     worn = [m for m in meshes if m.get(blender_clothes.CLOTHES_PROP) in shoes]
     if not worn:
         return 0.0
-    skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]
+    skin = blender_clothes.skin_meshes(meshes)
     return max(0.0, lowest(skin) - lowest(worn))
 
 
@@ -538,7 +538,7 @@ class SampleStage:
         placement = self._place_in_environment(plan, arm, meshes, names, joints)
         if placement is not None:
             names, joints = posed_joints(arm, result)
-        skin = [m for m in meshes if blender_clothes.CLOTHES_PROP not in m]  # the landmarks are on the body's mesh
+        skin = blender_clothes.skin_meshes(meshes)  # the landmarks are on the body's mesh
         kp_names, kp_world, kp_source = face_keypoints(arm, skin, bone_map)
         world = self.set_world(plan["background"], plan.get("world"))
         self.set_floor(plan["background"])

@@ -244,11 +244,9 @@ def sequence_joints_at(arm_obj: bpy.types.Object, frame: int, world: bool = True
     meta = json.loads(arm_obj[SEQUENCE_PROP])
     bpy.context.scene.frame_set(int(meta["frame_start"]) + int(frame))
     names = list(meta["joint_names"])
-    tails = np.array([np.array(arm_obj.pose.bones[n].tail) for n in names])
-    if not world:
-        return names, tails @ CV_TO_BLENDER_CAMERA[:3, :3].T
-    M = np.array(arm_obj.matrix_world)
-    return names, tails @ M[:3, :3].T + M[:3, 3]
+    from datagen.blender.estimate_import import tails_in_frame
+
+    return names, tails_in_frame(arm_obj, np.array([np.array(arm_obj.pose.bones[n].tail) for n in names]), world)
 
 
 def retarget_sequence(sequence: bpy.types.Object, body: str | bpy.types.Object = "mannequin",

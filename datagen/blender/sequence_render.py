@@ -50,7 +50,7 @@ def pose_sample(sample: SampleScene, frame: int) -> SampleScene:
         raise ValueError(f"frame {frame} is outside the retargeted frames {start}..{last}")
     pose_frame(sample.armature, sample.result, result_frame)
     names, joints = posed_joints(sample.armature, sample.result)
-    skin = [m for m in sample.meshes if blender_clothes.CLOTHES_PROP not in m]
+    skin = blender_clothes.skin_meshes(sample.meshes)
     kp_names, kp_world, kp_source = face_keypoints(sample.armature, skin, sample.bone_map)
     return dataclasses.replace(sample, frame=int(frame), result_frame=result_frame, joint_names=names,
                                joints_world=joints, keypoint_names=kp_names, keypoints_world=kp_world,

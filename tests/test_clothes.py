@@ -245,6 +245,7 @@ def test_clothes_in_blender_follow_every_pose() -> None:
     bpy = pytest.importorskip("bpy")
     from datagen.blender import bodies
     from datagen.blender import clothes as bc
+    from datagen.blender.images import SOURCE_KEY
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = bodies.build_makehuman()
@@ -259,7 +260,7 @@ def test_clothes_in_blender_follow_every_pose() -> None:
         assert "UVMap" in g.data.uv_layers and g.data.polygons[0].use_smooth
         (mat,) = g.data.materials
         (tex,) = [n for n in mat.node_tree.nodes if n.type == "TEX_IMAGE"]
-        assert Path(tex.image.filepath).name == f"{g[bc.CLOTHES_PROP]}_diffuse.png"
+        assert Path(tex.image[SOURCE_KEY]).name == f"{g[bc.CLOTHES_PROP]}_diffuse.png"
     # the covered skin: the Mask modifier drops the delete_verts of both items from the render
     hidden = hidden_body_vertices(bc.items(["male_casualsuit06", "shoes01"]), bc.source_index())
     gi = body.vertex_groups[bc.HIDDEN_GROUP].index

@@ -252,3 +252,54 @@ def test_occluders_hide_joints(tmp_path: Path) -> None:
     _manifest(cfg, out, 2)
     check = run_checker(out)
     assert check.returncode == 0, check.stdout + check.stderr
+
+
+@pytest.mark.bpy
+def test_resident_images_equal_the_file_and_survive_renders(tmp_path: Path) -> None:
+    """Skins, clothes and HDRIs are decoded once: the in-memory image has the file's pixels (byte and float),
+    colour space and alpha mode, keeps them through a render (Blender frees file-backed ones), is reused,
+    and a missing or unreadable file is named."""
+    bpy = pytest.importorskip("bpy")
+    from datagen.blender import compat
+    from datagen.blender.images import SOURCE_KEY, resident_image
+    from datagen.blender.render_setup import setup_cycles
+    from datagen.blender.worlds import hdri_path
+    from datagen.core.paths import data_dir
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    png = next(iter(sorted((data_dir() / "bodies/makehuman/skins").rglob("*diffuse*.png"))))
+    for path in (png, hdri_path("city")):
+        img = resident_image(path)
+        ref = bpy.data.images.load(str(path), check_existing=False)
+        w, h = ref.size
+        a, b = np.empty(w * h * 4, np.float32), np.empty(w * h * 4, np.float32)
+        img.pixels.foreach_get(a)
+        ref.pixels.foreach_get(b)
+        assert tuple(img.size) == (w, h) and img.is_float == ref.is_float
+        assert img.colorspace_settings.name == ref.colorspace_settings.name and img.alpha_mode == ref.alpha_mode
+        np.testing.assert_array_equal(a, b)
+        assert img[SOURCE_KEY] == str(Path(path).resolve()) and resident_image(path) == img  # made once
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_plane_add()
+    mat = bpy.data.materials.new("m")
+    compat.ensure_material_nodes(mat)
+    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    tex.image = resident_image(png)
+    file_img = bpy.data.images.load(str(png), check_existing=False)
+    mat.node_tree.nodes.new("ShaderNodeTexImage").image = file_img
+    bpy.context.object.data.materials.append(mat)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location = (0, 0, 3)
+    scene.camera = cam
+    setup_cycles(scene, samples=1, denoise=False, seed=0)
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.render.filepath = str(tmp_path / "r.png")
+    file_img.pixels[0]  # loaded before the render ...
+    bpy.ops.render.render(write_still=True)
+    assert tex.image.has_data and not file_img.has_data  # ... freed by it; the resident one is kept
+    with pytest.raises(FileNotFoundError, match="nope.png"):
+        resident_image(tmp_path / "nope.png")
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(FileNotFoundError, match="bad.png"):
+        resident_image(tmp_path / "bad.png")

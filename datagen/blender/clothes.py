@@ -4,9 +4,9 @@ The fitting and the weights are computed without Blender (:mod:`datagen.bodies.c
 module makes the mesh objects. Each garment is, like the body (docs/bodies.md), a child of the
 armature with an identity transform, an Armature modifier, one vertex group per bone of the rig
 (weights summing to 1 per vertex), smooth shading, the ``.obj``'s UVs (``UVMap``) and a material
-whose base colour is the item's ``.mhmat`` diffuse texture (loaded once per process, kept with a
-fake user). So :func:`datagen.blender.bodies.body_meshes` lists the garments with the body, and
-the renderer gives them the person's pass index (mask), part ids and depth.
+whose base colour is the item's ``.mhmat`` diffuse texture (decoded once per process and kept in
+memory, :mod:`datagen.blender.images`). So :func:`datagen.blender.bodies.body_meshes` lists the
+garments with the body, and the renderer gives them the person's pass index (mask), part ids and depth.
 
 Frames: the fit is made in ``base.obj``'s frame (decimetres, Y up, front +Z) and mapped like the
 body: ``p @ OBJ_TO_BLENDER.T + MakeHumanBody.translation`` (metres, Z up, front -Y, feet on z = 0).
@@ -31,6 +31,7 @@ import numpy as np
 
 from datagen.blender import compat
 from datagen.blender.bodies import _add_armature_modifier, _set_weights, _shade_smooth
+from datagen.blender.images import resident_image
 from datagen.bodies import makehuman as ba
 from datagen.bodies.assets import asset_path
 from datagen.bodies.clothes import Clothes, clothes_weights, fit_clothes, hidden_body_vertices, load_clothes
@@ -57,14 +58,14 @@ def _makehuman(data_dir: str | None) -> tuple[ba.MakeHumanBody, np.ndarray, dict
 
 def texture_material(name: str, texture: Path, colour: Sequence[float], roughness: float = 0.5) -> bpy.types.Material:
     """A Principled material whose base colour is ``texture`` (through the mesh's UVs) times ``colour``
-    (linear RGB). The image is loaded once per process (``check_existing``) and kept (fake user)."""
+    (linear RGB). The image is decoded once per process and kept in memory
+    (:func:`datagen.blender.images.resident_image`)."""
     mat = bpy.data.materials.new(name)
     compat.ensure_material_nodes(mat)
     nt = mat.node_tree
     bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Roughness"].default_value = roughness
-    image = bpy.data.images.load(str(texture), check_existing=True)
-    image.use_fake_user = True
+    image = resident_image(texture)
     tex = nt.nodes.new("ShaderNodeTexImage")
     tex.image = image
     tint = nt.nodes.new("ShaderNodeVectorMath")  # texture x colour, per channel

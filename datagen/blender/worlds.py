@@ -22,11 +22,14 @@ from typing import Any
 import bpy
 
 from datagen.blender import compat
+from datagen.blender.images import resident_image
 from datagen.dataset.scene_plan import BUNDLED_HDRIS
 
-#: World importance-map resolution for HDRI (and image) worlds: the bundled HDRIs are small; 256
-#: keeps the map's build cost low (measured in docs/rendering.md "Worlds").
-HDRI_MAP_RESOLUTION = 256
+#: World importance-map resolution for HDRI (and image) worlds. A map of an image costs little to
+#: build (1-spp render calls take the same time at 256 and 1024); at 256 a small bright sun is
+#: smeared over many map cells and 16-spp renders show denoised colour blotches (the city HDRI:
+#: 30.7 dB at 256, 40.5 dB at 1024 against 512 spp; docs/rendering.md "Worlds").
+HDRI_MAP_RESOLUTION = 1024
 
 
 def bundled_hdri_dir() -> Path:
@@ -100,7 +103,7 @@ class WorldNodes:
         path = hdri_path(spec["name"])
         if not path.is_file():
             raise FileNotFoundError(f"world: HDRI {spec['name']!r}: {path} does not exist")
-        self.env.image = bpy.data.images.load(str(path), check_existing=True)
+        self.env.image = resident_image(path)
         self.mapping.inputs["Rotation"].default_value = (0.0, 0.0, float(spec["rotation"]))
         self.hdri_bg.inputs["Strength"].default_value = float(spec["strength"])
         self._output(self.mix.outputs["Shader"] if kind == "hdri_procedural" else self.hdri_bg.outputs["Background"])

@@ -298,8 +298,8 @@ def test_resident_images_equal_the_file_and_survive_renders(tmp_path: Path) -> N
     file_img.pixels[0]  # loaded before the render ...
     bpy.ops.render.render(write_still=True)
     assert tex.image.has_data and not file_img.has_data  # ... freed by it; the resident one is kept
-    with pytest.raises(FileNotFoundError, match="nope.png"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.png"):
         resident_image(tmp_path / "nope.png")
     (tmp_path / "bad.png").write_bytes(b"not a png")
-    with pytest.raises(FileNotFoundError, match="bad.png"):
+    with pytest.raises(FileNotFoundError, match=r"bad\.png"):
         resident_image(tmp_path / "bad.png")

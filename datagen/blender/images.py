@@ -27,8 +27,8 @@ def resident_image(path: str | Path) -> bpy.types.Image:
 
     Pixels are identical to ``bpy.data.images.load(path)`` (Blender decodes the file; byte images
     stay byte images, float images float), as are the colour space and alpha mode; the image's name
-    is the file name and ``filepath`` the file's (informative: the image is not reloaded from it). Raises FileNotFoundError naming the file when it does not exist or Blender
-    cannot read it.
+    is the file name and ``filepath`` the file's (informative: the image is not reloaded from it).
+    Raises FileNotFoundError naming the file when it does not exist or Blender cannot read it.
     """
     source = Path(path).resolve()
     key = str(source)

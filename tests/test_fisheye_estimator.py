@@ -24,7 +24,7 @@ from pipeline.fisheye.checkpoint import CheckpointError, TrainConfig, load_lifti
 from pipeline.fisheye.estimate import estimate_image, letterbox
 from pipeline.fisheye.evaluate import evaluate
 from pipeline.fisheye.losses import LossWeights, pose3d_loss, project_with_calib, reprojection_loss, total_loss
-from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id
+from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id, find_clips
 from pipeline.fisheye.model import (
     FisheyeConfig,
     FisheyePoseNet,
@@ -51,9 +51,16 @@ def one_thread() -> Iterator[None]:
         torch.set_num_threads(n)
 
 
+#: A fixed sample of takes (the tests must not grow with the data folder): both formats, a per-subject
+#: ASF/AMC folder, and the held-out takes.
+SAMPLE_CLIPS = ("mocap/cmu_bvh_mb/01_01.bvh", "mocap/cmu_bvh_mb/02_01.bvh", "mocap/cmu_bvh_mb/35_11.bvh",
+                "mocap/cmu_asfamc/07_05*.amc", "mocap/cmu_asfamc/09_06*.amc", "mocap/cmu_asfamc/131_04*.amc",
+                "mocap/cmu_asfamc/06/06_12.amc")
+
+
 @pytest.fixture(scope="module")
 def pairs() -> MocapPairs:
-    return MocapPairs("train", length=10_000, seed=3)
+    return MocapPairs("train", clips=SAMPLE_CLIPS, length=10_000, seed=3)
 
 
 def _small(**kw: object) -> FisheyeConfig:
@@ -236,13 +243,13 @@ def test_has_3d_mask_removes_l3d_for_masked_samples() -> None:
 
 @needs_data
 def test_mocap_pairs_deterministic_and_exact(pairs: MocapPairs) -> None:
-    other = MocapPairs("train", length=10_000, seed=3)
+    other = MocapPairs("train", clips=SAMPLE_CLIPS, length=10_000, seed=3)
     a, b = pairs.batch([0, 5, 9999]), other.batch([0, 5, 9999])
     for key in ("joints_2d", "joints_3d_cam", "visibility", "intrinsics", "world_to_camera", "frame"):
         assert torch.equal(a[key], b[key]), key
     single = pairs[5]
     assert torch.equal(single["joints_2d"], a["joints_2d"][1])  # a sample does not depend on its batch
-    assert not torch.equal(MocapPairs("train", length=10, seed=4).batch([0])["joints_3d_cam"][0],
+    assert not torch.equal(MocapPairs("train", clips=SAMPLE_CLIPS, length=10, seed=4).batch([0])["joints_3d_cam"][0],
                            a["joints_3d_cam"][0])
     batch = pairs.batch(range(64))
     for i in range(64):
@@ -272,8 +279,11 @@ def test_mocap_pairs_deterministic_and_exact(pairs: MocapPairs) -> None:
 @needs_data
 def test_mocap_pairs_hold_out_clips(pairs: MocapPairs) -> None:
     assert not set(pairs.clip_ids) & set(HELD_OUT_CLIPS)
-    test = MocapPairs("test", length=10)
+    test = MocapPairs("test", length=10)  # the default globs: every shared take, filtered before loading
     assert sorted(set(test.clip_ids)) == sorted(HELD_OUT_CLIPS)
+    assert {"06_12", "07_05"} <= {clip_id(p) for p in find_clips()}  # per-subject AMC folders are found
+    globs = ("mocap/cmu_bvh_mb/01_01.bvh", "mocap/cmu_asfamc/01_01.amc")  # one take in two formats
+    assert len(find_clips(globs)) == 2 and len(find_clips(globs, unique_takes=True)) == 1
     assert clip_id("cmu_asfamc/07_05-walk.amc") == "07_05" and clip_id("martial_04.bvh") == "martial_04"
     with pytest.raises(ValueError, match="99_99"):
         MocapPairs("train", length=10, held_out=("99_99",), clips=["mocap/cmu_bvh_mb/02_01.bvh"])

@@ -121,6 +121,18 @@ def _files(*paths: str) -> object:
     return check
 
 
+def _gpu_recipe(r: Run) -> None:
+    """The GPU recipe's CPU dry run: renders, trains, evaluates every setting, exports a loadable model."""
+    from pipeline.fisheye.checkpoint import load_model
+
+    out = r.path("out/gpu_recipe")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["test_samples"] == 2 and summary["train_samples"] == 4 and summary["device"] == "cpu", summary
+    assert set(summary["mpjpe_mm"]) == {"paper", "no_ac", "ac_l2", "frac80"}
+    model, _ = load_model(out / "fisheye_r50.pt", kind="full")
+    assert tuple(model.config.image_size) == (64, 64) and (out / "report" / "report.md").is_file()
+
+
 def _printed(*texts: str) -> object:
     def check(r: Run) -> None:
         for t in texts:
@@ -132,7 +144,7 @@ def _printed(*texts: str) -> object:
 
 TINY_RECIPE = ["--image-size", "64", "--deconv-channels", "16", "--hidden", "64", "--pretrain-steps", "1",
                "--pretrain-batch", "2", "--image-steps", "1", "--image-batch", "2", "--head-steps", "1",
-               "--head-batch", "2"]
+               "--head-batch", "2", "--pretrain-bodies", "2", "--pretrain-clips", "mocap/cmu_bvh_mb/01_01.bvh"]
 TINY_TRAIN = ["--steps", "1", "--workers", "0", "--no-progress"]  # + "--batch-size": 2 per process (BatchNorm)
 
 TABLE = [
@@ -187,6 +199,9 @@ TABLE = [
         add=["--work", "{tmp}/out/fisheye_work", "--checkpoint", "{tmp}/fisheye.pt", "--report",
              "{tmp}/fisheye_report", *TINY_RECIPE, "--no-progress"],
         check=_files("{tmp}/fisheye.pt", "{tmp}/fisheye_report/report.md", "{tmp}/fisheye_report/results.csv")),
+    Cmd(".venv/bin/python -m datagen --config pipeline/fisheye/datasets/train_randomised.toml --out "
+        "out/ego_train_rand", set={"--num": "1"}, check=lambda r: _labels(r, "out/ego_train_rand", 1)),
+    Cmd(".venv/bin/python scripts/gpu_recipe.py --out out/gpu_recipe", add=["--dry-run"], check=_gpu_recipe),
     # estimator A
     Cmd(".venv/bin/python -m pipeline estimate --estimator selfocc --image images/mpii/",
         check=lambda r: _estimate(r, "out/photo.estimate.json", "selfocc", camera_assumed=True)),

@@ -415,3 +415,23 @@ def test_infer_rejects_bad_input() -> None:
         infer(maps, model, sigma=1.5)
     with pytest.raises(ValueError, match="occlusion_rule"):
         infer(maps, model, occlusion_rule="area")  # type: ignore[arg-type]
+
+
+def test_double_counted_scores_fire_on_both_limbs() -> None:
+    """The ablation's weak scores: a left part's map peaks on the right limb's evidence as well (and the right
+    part's on the left's), centre parts keep their own peak; everything is blurred (lower, wider peaks)."""
+    from datagen.mocap import load_target
+    from pipeline.selfocc.front_end.detect import double_counted
+
+    names = list(load_target("humaneva15").joint_names)
+    hm = np.zeros((15, 32, 32), np.float32)
+    lw, rw, head = names.index("l_wrist"), names.index("r_wrist"), names.index("head")
+    hm[lw, 5, 20] = 1.0   # the left wrist's detector fires only on (x=20, y=5)
+    hm[rw, 25, 8] = 1.0   # the right wrist's only on (x=8, y=25)
+    hm[head, 3, 16] = 1.0
+    weak = double_counted(hm, sigma=1.5)
+    assert weak.shape == hm.shape
+    for j in (lw, rw):  # both wrists now score both places equally
+        assert np.isclose(weak[j, 5, 20], weak[j, 25, 8]) and weak[j, 5, 20] > 0.05
+    assert np.unravel_index(np.argmax(weak[head]), (32, 32)) == (3, 16) and weak[head, 25, 8] == 0.0
+    assert weak[head].max() < 1.0 and np.count_nonzero(weak[head] > 1e-3) > 1  # blurred

@@ -55,7 +55,7 @@ from datagen.bodies.landmarks import MESH_NAME_PROP
 from datagen.bodies.mh_shape import MacroShape
 
 #: Bone maps of the asset bodies.
-MAKEHUMAN_BONE_MAP = "makehuman_cmu_mb"
+MAKEHUMAN_BONE_MAP = ba.BONE_MAP
 QUATERNIUS_BONE_MAP = "quaternius"
 
 #: Options passed to Blender's glTF importer when it has them (feature detection, not versions).

@@ -78,6 +78,8 @@ MAKEHUMAN_FILES: dict[str, str] = {
 
 #: Vertex group of ``basemesh_vertex_groups.json`` that holds the body (everything else is helpers/cubes).
 BODY_GROUP = "body"
+#: The bone map of the MakeHuman body's rig (``datagen/bodies/bone_maps``).
+BONE_MAP = "makehuman_cmu_mb"
 
 
 # --------------------------------------------------------------------------- OBJ (datagen.bodies.obj)

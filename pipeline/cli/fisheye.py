@@ -62,7 +62,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init-lifting", type=Path, help="full model: start the lifting part from this checkpoint")
     p.add_argument("--test-clips", nargs="*", default=None,
                    help=f"clips held out of training (default mocap: {' '.join(HELD_OUT_CLIPS)}; dataset: none)")
-    p.add_argument("--workers", type=int, default=2, help="data loader worker processes")
+    p.add_argument("--workers", type=int, default=2,
+                   help="data loader worker processes (datasets; mocap pairs are drawn vectorised in this process)")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--no-progress", action="store_true")
 
@@ -101,7 +102,7 @@ def run_train(args: argparse.Namespace) -> int:
             held = HELD_OUT_CLIPS if args.test_clips is None else tuple(args.test_clips)
             pairs = MocapPairs("train", held_out=held, length=max(1, config.steps * config.batch_size),
                                seed=config.seed)
-            source = StepLoader(pairs, config.batch_size, num_workers=args.workers)
+            source = lambda step: pairs.draw_batch(step, config.batch_size)  # noqa: E731  (vectorised draws)
             model = None
         else:
             ds = _pose_dataset(args.data, args.test_clips, "train", images=True, image_size=config.model.image_size)

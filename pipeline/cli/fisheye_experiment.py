@@ -33,15 +33,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--only-pretrain", action="store_true", help="stop after the mocap pre-trainings")
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0: torch's default; 1 is faster on a machine busy rendering)")
+    p.add_argument("--device", default="cpu", help="where the networks train (cpu, cuda, cuda:1, ...)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     recipe = Recipe(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Recipe)})
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     results = run(args.train, args.test, args.work, args.checkpoint, args.report, recipe, progress=not args.no_progress,
-                  only_pretrain=args.only_pretrain)
+                  only_pretrain=args.only_pretrain, device=args.device)
     if args.only_pretrain:
-        print(json.dumps(results))
+        for name, m in results["mocap_lifting"].items():
+            extra = results["lifting"][name]
+            gt = extra.get("renders_gt2d")
+            tail = f", test renders' 2D {gt['mpjpe_mm']:.1f} mm" if gt else ""
+            print(f"lifting {name:5s} held-out mocap {m['mpjpe_mm']:.1f} mm, on rendered bodies "
+                  f"{extra['bodies']['mpjpe_mm']:.1f} mm{tail}")
+        print(f"results {args.work / 'lifting.json'}")
         return 0
     for name, r in results["settings"].items():
         print(f"{name:8s} MPJPE {r['detected']['mpjpe_mm']:.1f} mm (ground-truth 2D: {r['gt2d']['mpjpe_mm']:.1f} mm)"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,8 @@ class TrainConfig:
             inputs (not to the L_ac targets), to mimic heatmap detections.
         seed: seeds the initial weights, dropout and the input noise.
         save_every: also checkpoint every n steps (0: only at the end).
+        lr_final: learning rate at the last step, reached by a cosine decay from ``lr`` (None: constant
+            ``lr``, the paper's schedule).
     """
 
     kind: str = "lifting"
@@ -65,10 +68,20 @@ class TrainConfig:
     input_noise_px: float = 0.0
     seed: int = 0
     save_every: int = 0
+    lr_final: float | None = None
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate of optimisation step ``step`` (cosine from ``lr`` to ``lr_final``)."""
+        if self.lr_final is None or self.steps <= 1:
+            return self.lr
+        t = min(max(step, 0), self.steps - 1) / (self.steps - 1)
+        return self.lr_final + 0.5 * (self.lr - self.lr_final) * (1.0 + math.cos(math.pi * t))
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
             raise ValueError(f"TrainConfig: kind={self.kind!r} must be one of {MODEL_KINDS}")
+        if self.lr_final is not None and not 0 < self.lr_final <= self.lr:
+            raise ValueError(f"TrainConfig: lr_final={self.lr_final} must be in (0, lr={self.lr}]")
         if not 0.0 <= self.fraction_3d <= 1.0:
             raise ValueError(f"TrainConfig: fraction_3d={self.fraction_3d} must be in [0, 1]")
         if self.lr <= 0 or self.batch_size < 1 or self.steps < 0 or self.save_every < 0 or self.input_noise_px < 0:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,15 +46,16 @@ from datagen.core.files import atomic_write_json
 from datagen.core.paths import data_path
 from datagen.mocap import load_target
 from pipeline.common.mirror import mirror_permutation
+from pipeline.fisheye.body_bank import BodyBank
 from pipeline.fisheye.checkpoint import TrainConfig, load_lifting_weights, load_model, read_checkpoint, save_checkpoint
 from pipeline.fisheye.estimate import sample_to_input
 from pipeline.fisheye.evaluate import evaluate
 from pipeline.fisheye.experiment_report import LIMITS, export_checkpoint, write_report
 from pipeline.fisheye.experiment_settings import PRETRAININGS, SETTINGS, Setting
 from pipeline.fisheye.losses import LossWeights, total_loss
-from pipeline.fisheye.mocap_pretrain import MocapPairs, clip_id
+from pipeline.fisheye.mocap_pretrain import HELD_OUT_CLIPS, MocapPairs, clip_id, find_clips
 from pipeline.fisheye.model import FisheyeConfig, FisheyePoseNet, lifting_inputs
-from pipeline.fisheye.train import PooledBatches, StepLoader, has_3d_mask, subset_batch, train
+from pipeline.fisheye.train import PooledBatches, has_3d_mask, subset_batch, train
 
 
 @dataclasses.dataclass
@@ -63,8 +64,13 @@ class Recipe:
 
     Image size 128 x 128 (heatmaps 32 x 32, Gaussians of sigma 1 cell in a 7-cell window: the
     paper's sigma 2 / 13 cells at 64 x 64, scaled with the resolution), ResNet-18, 128 deconvolution
-    channels; lifting MLP as the paper (1024 units, 2 residual blocks). The paper-sized recipe for
-    a GPU: ``--image-size 256 --backbone 50 --deconv-channels 256 --sigma 2 --window 13`` and
+    channels; lifting MLP as the paper (1024 units, 2 residual blocks). Lifting pre-training on every
+    shared take not held out (``pretrain_frame_step``), with ``pretrain_bodies`` bank bodies
+    (body-proportion augmentation, :mod:`pipeline.fisheye.body_bank`; 0: the takes' own skeletons
+    only), ``pretrain_bodies_per_clip`` of them per take (``pretrain_clips``: comma-separated motion
+    globs instead of every shared take, e.g. for a quick check), a cosine learning-rate decay from
+    ``pretrain_lr`` to ``pretrain_lr_final`` (0: constant). The paper-sized recipe for a GPU:
+    ``--image-size 256 --backbone 50 --deconv-channels 256 --sigma 2 --window 13`` and
     larger step counts (README).
     """
 
@@ -76,6 +82,12 @@ class Recipe:
     window: int = 7
     pretrain_steps: int = 2500
     pretrain_batch: int = 64
+    pretrain_lr: float = 5e-4
+    pretrain_lr_final: float = 0.0
+    pretrain_bodies: int = 0
+    pretrain_bodies_per_clip: int = 3
+    pretrain_frame_step: int = 1
+    pretrain_clips: str = ""
     image_steps: int = 1500
     image_batch: int = 16
     image_lr: float = 1e-3
@@ -131,6 +143,16 @@ def load_pool(root: str | Path, size: int, progress: bool = True) -> dict[str, A
     return out
 
 
+def body_kinds(root: str | Path) -> str:
+    """The body kinds a dataset was rendered with (its manifest's config), e.g. ``"mannequin + makehuman"``."""
+    from datagen.core.files import read_json
+
+    try:
+        return " + ".join(read_json(Path(root) / "manifest.json")["config"]["body"]["kinds"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return "unknown"
+
+
 def clip_categories() -> dict[str, str]:
     """CMU take id -> description from the CMU index shipped with the data ("walk", "run", ...)."""
     path = data_path("mocap/cmu-mocap-index.csv")
@@ -147,11 +169,28 @@ def clip_categories() -> dict[str, str]:
 # --------------------------------------------------------------------------- stages
 
 
-def pretrain_lifting(setting: Setting, recipe: Recipe, work: Path, progress: bool = True) -> Path:
-    """Stage 1 for one setting: the lifting + calibration branch on mocap pairs (resumable)."""
+def mocap_pairs(recipe: Recipe, split: str = "train", bodies: BodyBank | None = None, **kw: Any) -> MocapPairs:
+    """The recipe's mocap pairs of ``split`` (training: its body bank, frame step and length)."""
+    size = recipe.image_size
+    if split == "train":
+        bank = BodyBank(recipe.pretrain_bodies, seed=recipe.seed) if recipe.pretrain_bodies else None
+        clips = [c.strip() for c in recipe.pretrain_clips.split(",") if c.strip()] or None
+        held = HELD_OUT_CLIPS if clips is None else tuple({clip_id(p) for p in find_clips(clips)} & set(HELD_OUT_CLIPS))
+        return MocapPairs("train", clips=clips, held_out=held, length=recipe.pretrain_steps * recipe.pretrain_batch,
+                          seed=recipe.seed, sampler=FisheyeSampler(size, size), bodies=bank,
+                          bodies_per_clip=recipe.pretrain_bodies_per_clip, frame_step=recipe.pretrain_frame_step)
+    return MocapPairs(split, sampler=FisheyeSampler(size, size), bodies=bodies, **kw)
+
+
+def pretrain_lifting(setting: Setting, recipe: Recipe, work: Path, progress: bool = True,
+                     pairs: Callable[[], MocapPairs] | None = None, device: str = "cpu") -> Path:
+    """Stage 1 for one setting: the lifting + calibration branch on mocap pairs (resumable). ``pairs``: a
+    function giving the training pairs (called only when there is training to do; default
+    :func:`mocap_pairs`)."""
     out = work / f"lift_{setting.name}.pt"
     cfg = TrainConfig(kind="lifting", model=recipe.model_config(), loss=setting.loss(recipe.base_loss()),
-                      lr=5e-4, batch_size=recipe.pretrain_batch, steps=recipe.pretrain_steps,
+                      lr=recipe.pretrain_lr, lr_final=recipe.pretrain_lr_final or None,
+                      batch_size=recipe.pretrain_batch, steps=recipe.pretrain_steps,
                       fraction_3d=setting.fraction_3d, input_noise_px=recipe.image_size / 256.0,
                       seed=recipe.seed, save_every=500)
     resume = None
@@ -160,13 +199,14 @@ def pretrain_lifting(setting: Setting, recipe: Recipe, work: Path, progress: boo
         if done.step >= cfg.steps:
             return out
         resume = out
-    pairs = MocapPairs("train", length=cfg.steps * cfg.batch_size, seed=recipe.seed,
-                       sampler=FisheyeSampler(recipe.image_size, recipe.image_size))
-    train(cfg, StepLoader(pairs, cfg.batch_size, num_workers=0), out=out, resume=resume, progress=progress)
+    data = pairs() if pairs is not None else mocap_pairs(recipe)
+    train(cfg, lambda step: data.draw_batch(step, cfg.batch_size), out=out, resume=resume, progress=progress,
+          device=device)
     return out
 
 
-def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progress: bool = True) -> Path:
+def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progress: bool = True,
+                       device: str = "cpu") -> Path:
     """Stage 2: the heatmap network on the training renders (heatmap loss only; resumable)."""
     out = work / "image_branch.pt"
     loss = dataclasses.replace(recipe.base_loss(), lambda_3d=0.0, lambda_ac=0.0)
@@ -180,7 +220,7 @@ def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progres
     batches = PooledBatches({k: v for k, v in pool.items() if k not in ("category", "person_mask")}, cfg.batch_size,
                             seed=recipe.seed)
     names = list(load_target(cfg.model.joint_set).joint_names)
-    train(cfg, _augmented(batches, names), out=out, resume=resume, progress=progress)
+    train(cfg, _augmented(batches, names), out=out, resume=resume, progress=progress, device=device)
     return out
 
 
@@ -220,18 +260,22 @@ def _augmented(batches: PooledBatches, joint_names: Sequence[str]) -> Any:
 
 
 @torch.no_grad()
-def image_features(model: FisheyePoseNet, pool: dict[str, Any], batch_size: int = 32) -> dict[str, torch.Tensor]:
-    """Image-branch outputs on a pool: ``joints_2d`` (pixels), ``xy`` (normalised), ``conf``, ``feats`` (pooled)."""
+def image_features(model: FisheyePoseNet, pool: dict[str, Any], batch_size: int = 32,
+                   device: str = "cpu") -> dict[str, torch.Tensor]:
+    """Image-branch outputs on a pool (computed on ``device``, returned on the CPU): ``joints_2d`` (pixels),
+    ``xy`` (normalised), ``conf``, ``feats`` (pooled)."""
     model.eval()
+    model.to(device)
     outs: dict[str, list[torch.Tensor]] = {"joints_2d": [], "xy": [], "conf": [], "feats": []}
     for i in range(0, len(pool["image"]), batch_size):
-        x = pool["image"][i:i + batch_size]
+        x = pool["image"][i:i + batch_size].to(device)
         feats = model.backbone((x - model.mean) / model.std)
         out = model(x)
-        outs["joints_2d"].append(out["joints_2d"])
-        outs["xy"].append(out["joints_2d_norm"])
-        outs["conf"].append(out["confidence"])
-        outs["feats"].append(feats.mean(dim=(2, 3)))
+        outs["joints_2d"].append(out["joints_2d"].cpu())
+        outs["xy"].append(out["joints_2d_norm"].cpu())
+        outs["conf"].append(out["confidence"].cpu())
+        outs["feats"].append(feats.mean(dim=(2, 3)).cpu())
+    model.to("cpu")
     return {k: torch.cat(v) for k, v in outs.items()}
 
 
@@ -312,6 +356,28 @@ def evaluate_heads(model: FisheyePoseNet, pool: dict[str, Any], cache: dict[str,
             "samples": int(err.shape[0])}
 
 
+def evaluate_lifting(lifts: dict[str, Path], recipe: Recipe,
+                     test_pool: dict[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The pre-trained liftings alone with ground-truth 2D: on 2048 held-out mocap pairs (the takes' own
+    skeletons), on the same takes retargeted onto 8 bank bodies never used in training, and on the test
+    renders' labelled 2D (``test_pool``; skipped when None). Returns (CMU results, {name: {"bodies",
+    "renders_gt2d"}})."""
+    mocap_test = mocap_pairs(recipe, "test", length=2048, seed=12345)
+    body_test = mocap_pairs(recipe, "test", bodies=BodyBank(8, seed=recipe.seed + 1000), bodies_per_clip=8,
+                            source_skeleton=False, length=2048, seed=12345)
+    gt2d = None if test_pool is None else {k: test_pool[k] for k in ("joints_2d", "joints_3d_cam", "visibility",
+                                                                      "intrinsics", "clip")}
+    cmu: dict[str, Any] = {}
+    more: dict[str, Any] = {}
+    for name, path in lifts.items():
+        lift_model, _ = load_model(path, kind="lifting")
+        cmu[name] = evaluate(lift_model, mocap_test.batches(256))
+        more[name] = {"bodies": evaluate(lift_model, body_test.batches(256))}
+        if gt2d is not None:
+            more[name]["renders_gt2d"] = evaluate(lift_model, [gt2d])
+    return cmu, more
+
+
 def without_person(pool: dict[str, Any]) -> torch.Tensor:
     """The pool's images with the person removed (mask dilated 3 px, OpenCV Telea inpainting): no-person inputs."""
     out = []
@@ -342,32 +408,41 @@ def detection_error_px(pool: dict[str, Any], cache: dict[str, torch.Tensor]) -> 
 
 
 def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: Path, recipe: Recipe,
-        settings: Sequence[Setting] = SETTINGS, progress: bool = True, only_pretrain: bool = False) -> dict[str, Any]:
+        settings: Sequence[Setting] = SETTINGS, progress: bool = True, only_pretrain: bool = False,
+        device: str = "cpu") -> dict[str, Any]:
     """All stages (each skipped when its output exists); returns the results dict written to the report.
 
     ``only_pretrain``: stop after the mocap pre-trainings (they need no renders, so they can run
-    while the datasets are still being rendered).
+    while the datasets are still being rendered). ``device``: where the networks train and the image
+    branch runs (e.g. ``"cuda"``); the small heads and the evaluation stay on the CPU.
     """
     t0 = time.perf_counter()
     work.mkdir(parents=True, exist_ok=True)
     atomic_write_json(work / "recipe.json", dataclasses.asdict(recipe))
-    lifts = {name: pretrain_lifting(PRETRAININGS[name], recipe, work, progress)
+    shared: list[MocapPairs] = []
+
+    def pairs() -> MocapPairs:  # loaded once, and only when a pre-training has steps to do
+        if not shared:
+            shared.append(mocap_pairs(recipe))
+        return shared[0]
+
+    lifts = {name: pretrain_lifting(PRETRAININGS[name], recipe, work, progress, pairs, device)
              for name in sorted({s.pretrain for s in settings})}
     if only_pretrain:
-        return {"pretrained": {k: str(v) for k, v in lifts.items()}}
-    size = recipe.image_size
-    mocap_test = MocapPairs("test", length=2048, seed=12345, sampler=FisheyeSampler(size, size))
-    mocap_results = {}
-    for name, path in lifts.items():
-        lift_model, _ = load_model(path, kind="lifting")
-        mocap_results[name] = evaluate(lift_model, mocap_test.batches(256))
+        test_pool = load_pool(test_dir, recipe.image_size, progress) if (test_dir / "manifest.json").is_file() else None
+        mocap_results, lifting_results = evaluate_lifting(lifts, recipe, test_pool)
+        out = {"pretrained": {k: str(v) for k, v in lifts.items()}, "mocap_lifting": mocap_results,
+               "lifting": lifting_results, "recipe": dataclasses.asdict(recipe), "test_data": str(test_dir)}
+        atomic_write_json(work / "lifting.json", out)
+        return out
     train_pool = load_pool(train_dir, recipe.image_size, progress)
     test_pool = load_pool(test_dir, recipe.image_size, progress)
-    image_ckpt = train_image_branch(train_pool, recipe, work, progress)
+    mocap_results, lifting_results = evaluate_lifting(lifts, recipe, test_pool)
+    image_ckpt = train_image_branch(train_pool, recipe, work, progress, device)
     image_model, _ = load_model(image_ckpt, kind="full")
-    cache_train = image_features(image_model, train_pool)
-    cache_test = image_features(image_model, test_pool)
-    results: dict[str, Any] = {"settings": {}, "mocap_lifting": mocap_results}
+    cache_train = image_features(image_model, train_pool, device=device)
+    cache_test = image_features(image_model, test_pool, device=device)
+    results: dict[str, Any] = {"settings": {}, "mocap_lifting": mocap_results, "lifting": lifting_results}
     for s in settings:
         full = train_heads(s, recipe, image_ckpt, lifts[s.pretrain], train_pool, cache_train, work, progress)
         model, _ = load_model(full, kind="full")
@@ -379,10 +454,13 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
     r = recipe
     results.update({
         "train_data": str(train_dir), "test_data": str(test_dir), "train_samples": len(train_pool["id"]),
+        "train_bodies": body_kinds(train_dir), "test_bodies": body_kinds(test_dir),
         "test_samples": len(test_pool["id"]), "recipe": dataclasses.asdict(recipe),
         "recipe_text": (f"ResNet-{r.backbone} from scratch, {r.image_size} x {r.image_size} input, "
                         f"{r.deconv_channels}-channel deconvolutions, heatmap sigma {r.sigma:g} cells; lifting "
-                        f"pre-trained {r.pretrain_steps} steps x {r.pretrain_batch} mocap pairs; image branch "
+                        f"pre-trained {r.pretrain_steps} steps x {r.pretrain_batch} mocap pairs"
+                        + (f" ({r.pretrain_bodies} bank bodies, {r.pretrain_bodies_per_clip} per take)"
+                           if r.pretrain_bodies else "") + "; image branch "
                         f"{r.image_steps} steps x {r.image_batch} renders (lr {r.image_lr:g}); heads "
                         f"{r.head_steps} steps x {r.head_batch} (lr {r.head_lr:g})"),
         "detect_px_train": detection_error_px(train_pool, cache_train),
@@ -391,7 +469,7 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
         "command": (f"python -m pipeline.fisheye.experiment --train {train_dir} --test {test_dir} --work {work} "
                     f"--checkpoint {checkpoint} --report {report}"),
     })
-    empty = image_features(image_model, {"image": without_person(test_pool)})
+    empty = image_features(image_model, {"image": without_person(test_pool)}, device=device)
     results["confidence"] = confidence_threshold_from(cache_test["conf"].mean(dim=1), empty["conf"].mean(dim=1))
     main = results["settings"]["paper"]
     export_checkpoint(Path(main["checkpoint"]), checkpoint,

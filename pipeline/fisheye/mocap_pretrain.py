@@ -9,9 +9,13 @@ For each sample index (deterministic: everything is drawn from ``sample_seed(see
 1. a frame, uniformly over all frames of the split's clips (leading T-pose / blend-in frames
    skipped, :meth:`datagen.mocap.Motion.leading_reference_frames`);
 2. the canonical joints of that frame (``datagen.mocap.to_canonical``) mapped to ``joint_set``
-   (``to_target``, default xr_egopose16), world frame (Blender, Z up), metres;
+   (``to_target``, default xr_egopose16), world frame (Blender, Z up), metres; with ``bodies``
+   (body-proportion augmentation, :mod:`pipeline.fisheye.body_bank`) the frame may instead be that
+   of the take retargeted onto a body PoseSynth renders (MakeHuman shapes, mannequins of the
+   height range): the rig's joints, as a rendered label has them;
 3. a head-mounted camera, :func:`datagen.rigs.egocentric_camera` at the canonical ``head`` joint
-   with the head's own forward/up axes (see ``head_frame``), the datagen egocentric defaults
+   with the head's own forward/up axes (see ``head_frame``; on a bank body, the rig's head bone), the
+   datagen egocentric defaults
    (``datagen.dataset.config.DEFAULTS["camera"]``: 0.20 m ahead, 0.10 m above, pitch 55-75 degrees,
    mount jitter +-3 degrees and +-1 cm on each axis);
 4. a random paper-B lens from :class:`datagen.core.camera_samplers.FisheyeSampler` (256 x 256, 190 degrees,
@@ -49,14 +53,16 @@ from torch.utils.data import Dataset
 
 from datagen import mocap
 from datagen.core.camera_samplers import FisheyeSampler
-from datagen.core.cameras import KannalaBrandt
+from datagen.core.cameras import CameraModelError, KannalaBrandt, equidistant_focal, kannala_brandt_project
 from datagen.core.paths import data_dir
 from datagen.dataset.config import DEFAULTS
 from datagen.dataset.rigs import body_facing, egocentric_camera
 from datagen.dataset.sampling import sample_seed
+from pipeline.fisheye.body_bank import BankBody, BodyBank, retarget_clip
 
-#: Motion files used by default (data-dir relative globs). FBX is not readable without Blender.
-DEFAULT_CLIP_GLOBS = ("mocap/cmu_bvh_mb/*.bvh", "mocap/cmu_asfamc/*.amc", "mocap/cmu_bvh_daz/*.bvh")
+#: Motion files used by default (data-dir relative globs, ``**`` recursive: the ASF/AMC takes sit in
+#: per-subject folders): every shared take. FBX is not readable without Blender.
+DEFAULT_CLIP_GLOBS = ("mocap/cmu_bvh_mb/*.bvh", "mocap/cmu_asfamc/**/*.amc", "mocap/cmu_bvh_daz/*.bvh")
 #: CMU takes held out of training (walk, run, dance; subjects 2, 9, 131).
 HELD_OUT_CLIPS = ("02_01", "09_06", "131_04")
 SPLITS = ("train", "test", "all")
@@ -90,14 +96,21 @@ def clip_id(path: str | Path) -> str:
     return m.group(1) if m else stem
 
 
-def find_clips(globs: Sequence[str | Path] = DEFAULT_CLIP_GLOBS, root: str | Path | None = None) -> list[Path]:
-    """Motion files matching ``globs`` (relative ones under ``root``, default the data directory), sorted."""
+def find_clips(globs: Sequence[str | Path] = DEFAULT_CLIP_GLOBS, root: str | Path | None = None,
+               unique_takes: bool = False) -> list[Path]:
+    """Motion files matching ``globs`` (relative ones under ``root``, default the data directory; ``**``
+    matches folders recursively), sorted. ``unique_takes``: one file per CMU take (:func:`clip_id`), the
+    first in sorted order, so a take shared in two formats is not drawn twice as often."""
     base = Path(root) if root is not None else data_dir()
     out: set[Path] = set()
     for g in globs:
         pattern = Path(g) if Path(g).is_absolute() else base / g
-        out.update(Path(p) for p in _glob.glob(str(pattern)))
-    return sorted(out)
+        out.update(Path(p) for p in _glob.glob(str(pattern), recursive=True))
+    paths = sorted(out)
+    if unique_takes:
+        seen: set[str] = set()
+        paths = [p for p in paths if not (clip_id(p) in seen or seen.add(clip_id(p)))]  # type: ignore[func-returns-value]
+    return paths
 
 
 @dataclass
@@ -111,18 +124,40 @@ class _Clip:
     head: np.ndarray       # (F, 3) canonical head joint
     forward: np.ndarray    # (F, 3) head forward (unit)
     up: np.ndarray         # (F, 3) head up (unit)
+    body: str = "source"   # the skeleton: "source" (the take's own) or a bank body's name
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _load_clip(path: Path, joint_set: str, head_frame: str, frame_step: int) -> _Clip:
+def _body_clip(path: Path, motion: mocap.Motion, sel: np.ndarray, body: BankBody, joint_set: str) -> _Clip:
+    """The take retargeted onto a bank body: the rig's joints, the camera on the rig's head bone."""
+    bm = retarget_clip(motion, body)
+    canonical = bm.joints[sel]
+    _, joints = mocap.to_target(canonical, joint_set, bm.names)
+    turn = bm.head_turn[sel]
+    return _Clip(path=path, id=clip_id(path), frames=motion.frame_ids[sel].copy(), joints=joints,
+                 head=canonical[:, bm.names.index("head")], forward=_unit(turn @ bm.rest_facing),
+                 up=_unit(turn @ np.array([0.0, 0.0, 1.0])), body=body.name)
+
+
+def _load_clip(path: Path, joint_set: str, head_frame: str, frame_step: int,
+               bodies: Sequence[BankBody] = (), source: bool = True) -> list[_Clip]:
+    """The take on its own skeleton (``source``) and on each of ``bodies`` (same frames)."""
     motion = mocap.load(path, scale="auto")
-    mapping = mocap.detect_mapping(motion)
-    names, canonical = mapping.apply(motion)
     skip = motion.leading_reference_frames()
     sel = np.arange(skip, motion.num_frames, frame_step)
+    out = [_body_clip(path, motion, sel, b, joint_set) for b in bodies]
+    if source:
+        out.insert(0, _source_clip(path, motion, sel, joint_set, head_frame))
+    return out
+
+
+def _source_clip(path: Path, motion: mocap.Motion, sel: np.ndarray, joint_set: str, head_frame: str) -> _Clip:
+    """The take on its own (CMU) skeleton; the camera on the source head joint."""
+    mapping = mocap.detect_mapping(motion)
+    names, canonical = mapping.apply(motion)
     canonical = canonical[sel]
     idx = {n: i for i, n in enumerate(names)}
     _, joints = mocap.to_target(canonical, joint_set, names)
@@ -165,19 +200,28 @@ class MocapPairs(Dataset):
         frame_step: use every n-th frame of each clip.
         joint_set: target skeleton of the joints.
         data_root: base of relative globs (default: the data directory).
+        bodies: body-proportion augmentation (:class:`~pipeline.fisheye.body_bank.BodyBank`): each take is
+            also retargeted onto ``bodies_per_clip`` of its bodies (drawn per take from ``seed``), so
+            pairs carry the rendered bodies' rig joints and head mounts; ``None``: the takes' own
+            skeletons only.
+        bodies_per_clip: bank bodies per take (with ``bodies``).
+        source_skeleton: keep the take on its own skeleton next to its bank bodies.
+        unique_takes: one file per take when a take is shared in several formats (:func:`find_clips`).
 
     Samples are dicts with the keys of :class:`pipeline.common.dataset.PoseDataset` minus the image:
     ``id`` (str), ``joints_2d`` (J, 2) float32 pixels, ``joints_3d_cam`` (J, 3) float32 metres
     (OpenCV camera frame), ``visibility`` (J,) int64 (0 or 2), ``intrinsics`` (8,) float32 [fx, fy,
     cx, cy, k1, k2, k3, k4], ``world_to_camera`` (4, 4) float32, ``image_size`` (2,) int64 (W, H),
-    ``camera_model`` ("kannala_brandt"), ``clip`` (the motion file), ``frame`` (source frame number).
+    ``camera_model`` ("kannala_brandt"), ``clip`` (the motion file), ``frame`` (source frame number),
+    ``body`` (the skeleton: "source" or the bank body's name).
     """
 
     def __init__(self, split: str = "train", clips: Sequence[str | Path] | None = None,
                  held_out: Sequence[str] = HELD_OUT_CLIPS, length: int = 100_000, seed: int = 0,
                  sampler: FisheyeSampler | None = None, mount: MountConfig | None = None,
                  head_frame: str = "bone", frame_step: int = 1, joint_set: str = "xr_egopose16",
-                 data_root: str | Path | None = None) -> None:
+                 data_root: str | Path | None = None, bodies: BodyBank | None = None, bodies_per_clip: int = 2,
+                 source_skeleton: bool = True, unique_takes: bool = True) -> None:
         if split not in SPLITS:
             raise ValueError(f"MocapPairs: split={split!r} must be one of {SPLITS}")
         if head_frame not in HEAD_FRAMES:
@@ -189,7 +233,7 @@ class MocapPairs(Dataset):
         self.mount = mount if mount is not None else MountConfig()
         self.head_frame, self.joint_set = head_frame, joint_set
         self.held_out = tuple(held_out)
-        paths = find_clips(clips if clips is not None else DEFAULT_CLIP_GLOBS, data_root)
+        paths = find_clips(clips if clips is not None else DEFAULT_CLIP_GLOBS, data_root, unique_takes)
         if not paths:
             where = data_root if data_root is not None else data_dir()
             raise FileNotFoundError(f"MocapPairs: no motion files match {list(clips or DEFAULT_CLIP_GLOBS)} "
@@ -205,18 +249,28 @@ class MocapPairs(Dataset):
             paths = [p for p in paths if clip_id(p) in self.held_out]
         if not paths:
             raise ValueError(f"MocapPairs: split {split!r} has no clips")
-        self.clips = [_load_clip(p, joint_set, head_frame, frame_step) for p in paths]
+        if bodies is None and not source_skeleton:
+            raise ValueError("MocapPairs: source_skeleton=False needs bodies")
+        self.clips = []
+        for k, p in enumerate(paths):
+            chosen: list[BankBody] = []
+            if bodies is not None:
+                pick = np.random.default_rng([self.seed, 7, k]).choice(len(bodies), size=min(bodies_per_clip,
+                                                                                         len(bodies)), replace=False)
+                chosen = [bodies[int(i)] for i in pick]
+            self.clips.extend(_load_clip(p, joint_set, head_frame, frame_step, chosen, source_skeleton))
         self.joint_names = list(mocap.load_target(joint_set).joint_names)
         counts = np.array([len(c.frames) for c in self.clips])
         self._cum = np.cumsum(counts)
         self.num_frames = int(self._cum[-1])
+        self._flat: dict[str, np.ndarray] | None = None  # every variant's frames in one array (draw_batch)
 
     def __len__(self) -> int:
         return self.length
 
     @property
     def clip_ids(self) -> list[str]:
-        """Take ids of the split's clips (duplicates when a take exists in several formats)."""
+        """Take ids of the split's clip variants (a take repeats once per skeleton: its own and each bank body)."""
         return [c.id for c in self.clips]
 
     def _draw(self, index: int) -> dict[str, Any]:
@@ -240,7 +294,7 @@ class MocapPairs(Dataset):
         intr = np.array([lens.fx, lens.fy, lens.cx, lens.cy, *lens.k], dtype=np.float64)
         return {"id": f"mocap-{self.split}-{self.seed}-{index:09d}", "joints_2d": uv, "joints_3d_cam": cam,
                 "visibility": vis, "intrinsics": intr, "world_to_camera": T, "clip": str(clip.path),
-                "frame": int(clip.frames[f])}
+                "frame": int(clip.frames[f]), "body": clip.body}
 
     def _tensors(self, draws: list[dict[str, Any]]) -> dict[str, Any]:
         def stack(key: str, dtype: torch.dtype) -> torch.Tensor:
@@ -257,6 +311,7 @@ class MocapPairs(Dataset):
             "image_size": torch.tensor([[self.sampler.width, self.sampler.height]] * n, dtype=torch.int64),
             "camera_model": ["kannala_brandt"] * n,
             "clip": [d["clip"] for d in draws],
+            "body": [d["body"] for d in draws],
             "frame": torch.tensor([d["frame"] for d in draws], dtype=torch.int64),
         }
 
@@ -270,6 +325,82 @@ class MocapPairs(Dataset):
     def batch(self, indices: Sequence[int] | range) -> dict[str, Any]:
         """The samples ``indices`` stacked along a first batch axis (lists for the string keys)."""
         return self._tensors([self._draw(int(i)) for i in indices])
+
+    def draw_batch(self, step: int, batch_size: int) -> dict[str, Any]:
+        """``batch_size`` new pairs drawn at once, vectorised (~50x faster than :meth:`batch`): the same
+        distributions as :meth:`__getitem__` from their own stream, ``default_rng([seed, 11, step])``,
+        so a training step's batch depends only on (seed, step). Keys as :meth:`batch` (ids
+        ``mocap-fast-...``)."""
+        if self._flat is None:
+            cat = {k: np.concatenate([getattr(c, k) for c in self.clips]) for k in ("joints", "head", "forward", "up",
+                                                                                   "frames")}
+            cat["clip"] = np.repeat(np.arange(len(self.clips)), [len(c.frames) for c in self.clips])
+            self._flat = cat
+        flat, m, sam = self._flat, self.mount, self.sampler
+        rng = np.random.default_rng([self.seed, 11, int(step)])
+        n = int(batch_size)
+        g = rng.integers(self.num_frames, size=n)
+        pitch = np.radians(rng.uniform(*m.pitch_deg, size=n))[:, None]
+        jitter_rot = np.radians(rng.uniform(-1, 1, (n, 3)) * m.jitter_deg)
+        jitter_shift = rng.uniform(-1, 1, (n, 3)) * m.jitter_m
+        fwd = _unit(flat["forward"][g])
+        up = flat["up"][g]
+        up = _unit(up - np.sum(up * fwd, axis=1, keepdims=True) * fwd)
+        left = np.cross(up, fwd)
+        eye = flat["head"][g] + (m.forward_m + jitter_shift[:, :1]) * fwd + jitter_shift[:, 1:2] * left \
+            + (m.up_m + jitter_shift[:, 2:]) * up
+        z = np.cos(pitch) * fwd - np.sin(pitch) * up
+        y = np.cos(pitch) * up + np.sin(pitch) * fwd
+        R = np.stack([np.cross(y, z), y, z], axis=1)  # rows: camera axes in the world
+        for axis in range(3):  # the mount's jitter about the camera's x, y, z (datagen.dataset.rigs._rotation)
+            K = np.zeros((3, 3))
+            K[(axis + 2) % 3, (axis + 1) % 3], K[(axis + 1) % 3, (axis + 2) % 3] = 1.0, -1.0
+            a = jitter_rot[:, axis][:, None, None]
+            R = (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)) @ R
+        t = -np.einsum("nij,nj->ni", R, eye)
+        cam = np.einsum("nij,nkj->nki", R, flat["joints"][g]) + t[:, None]
+        f, cx, cy, k1, k2 = self._lenses(rng, n)
+        uv = np.asarray(kannala_brandt_project(cam, f[:, None], f[:, None], cx[:, None], cy[:, None], k1[:, None],
+                                               k2[:, None]))
+        theta = np.arctan2(np.linalg.norm(cam[..., :2], axis=-1), cam[..., 2])
+        inside = (theta <= math.radians(sam.fov_deg) / 2 + 1e-12) & (uv[..., 0] >= -0.5) \
+            & (uv[..., 0] < sam.width - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < sam.height - 0.5)
+        T = np.tile(np.eye(4), (n, 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = R, t
+        zeros = np.zeros(n)
+        clip_of = flat["clip"][g]
+        return {
+            "id": [f"mocap-fast-{self.split}-{self.seed}-{step}-{i}" for i in range(n)],
+            "joints_2d": torch.from_numpy(uv).float(), "joints_3d_cam": torch.from_numpy(cam).float(),
+            "visibility": torch.from_numpy(np.where(inside, 2, 0)).long(),
+            "intrinsics": torch.from_numpy(np.stack([f, f, cx, cy, k1, k2, zeros, zeros], axis=1)).float(),
+            "world_to_camera": torch.from_numpy(T).float(),
+            "image_size": torch.tensor([[sam.width, sam.height]] * n, dtype=torch.int64),
+            "camera_model": ["kannala_brandt"] * n,
+            "clip": [str(self.clips[c].path) for c in clip_of], "body": [self.clips[c].body for c in clip_of],
+            "frame": torch.from_numpy(flat["frames"][g].astype(np.int64)),
+        }
+
+    def _lenses(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+        """``n`` lenses of the sampler's distribution (rejecting non-monotonic ones, as the sampler does)."""
+        sam = self.sampler
+        f0 = equidistant_focal(sam.width, sam.fov_deg)
+        out = np.zeros((5, n))
+        todo = np.arange(n)
+        theta = np.linspace(0.0, math.radians(sam.fov_deg) / 2, 64)
+        for _ in range(1000):
+            k = len(todo)
+            draw = np.stack([f0 * rng.uniform(*sam.f_scale_range, k),
+                             (sam.width - 1) / 2 + rng.uniform(-1, 1, k) * sam.principal_jitter * sam.width,
+                             (sam.height - 1) / 2 + rng.uniform(-1, 1, k) * sam.principal_jitter * sam.height,
+                             rng.uniform(*sam.k1_range, k), rng.uniform(*sam.k2_range, k)])
+            slope = 1 + 3 * draw[3][:, None] * theta ** 2 + 5 * draw[4][:, None] * theta ** 4  # d theta_d / d theta
+            ok = (slope > 0).all(axis=1)
+            out[:, todo[ok]] = draw[:, ok]
+            todo = todo[~ok]
+            if not len(todo):
+                return tuple(out)
+        raise CameraModelError("MocapPairs: no monotonic lens found in 1000 draws")  # pragma: no cover
 
     def batches(self, batch_size: int, start_step: int = 0) -> Iterator[dict[str, Any]]:
         """Consecutive batches: step s holds indices [s * batch_size, (s + 1) * batch_size) (to ``len``)."""

@@ -396,6 +396,9 @@ def train(config: TrainConfig, batches: BatchSource, out: str | Path | None = No
             batch = batches(step) if iterator is None else next(iterator)
         if world > 1:
             batch = _rank_slice(batch, rank, world)
+        if config.lr_final is not None:
+            for group in optimizer.param_groups:
+                group["lr"] = config.lr_at(step)
         parts = train_step(model, optimizer, batch, config, step, world)
         parts["step"] = step
         history.append(parts)

@@ -12,6 +12,10 @@ import numpy as np
 from pipeline.selfocc.front_end.crops import box_from_joints
 from pipeline.selfocc.front_end.detect import detect_2d, load_front_end
 
+#: Suffix of a front-end name that asks for the deliberately weak, double-counting part scores
+#: (:func:`~pipeline.selfocc.front_end.detect.double_counted`), e.g. ``"parts+selfocc (double-counting)"``.
+DOUBLE_COUNTING = " (double-counting)"
+
 
 def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
                         front_ends: Sequence[str] = ("parts", "parts+selfocc"),
@@ -20,7 +24,8 @@ def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
 
     Boxes come from each sample's ground-truth joints inside the image
     (:func:`~pipeline.selfocc.front_end.crops.box_from_joints`); joints with visibility > 0 count
-    (also ``occluded``: visibility 1, reported separately). Also reports the distribution of the
+    (also ``occluded``: visibility 1, reported separately). A name ending in :data:`DOUBLE_COUNTING`
+    runs that front end on the weak, double-counting scores (paper A's setting). Also reports the distribution of the
     per-image mean part score (its 5th percentile is the low-confidence ``threshold``), the mean
     score on a blank image and the time per detection.
     """
@@ -45,7 +50,8 @@ def evaluate_front_ends(model_dir: Path, data: Path, alpha: float = 0.2,
         box = box_from_joints(gt, v > 0)
         for f in front_ends:
             t0 = time.perf_counter()
-            det = detect_2d(img, f, box=box, detector=detector, pictorial=pictorial, threshold=0.0)
+            det = detect_2d(img, f.removesuffix(DOUBLE_COUNTING), box=box, detector=detector, pictorial=pictorial,
+                            threshold=0.0, double_count=f.endswith(DOUBLE_COUNTING))
             seconds[f] += time.perf_counter() - t0
             preds[f].append(det.joints_2d)
             mean_scores[f].append(float(det.scores.mean()))

@@ -21,7 +21,7 @@ from typing import Any
 
 from datagen.core.files import atomic_write_text
 from pipeline.common.metrics import GROUPS
-from pipeline.selfocc.evaluation.front_ends import evaluate_front_ends
+from pipeline.selfocc.evaluation.front_ends import DOUBLE_COUNTING, evaluate_front_ends
 from pipeline.selfocc.evaluation.pck_tables import pck_table_markdown
 from pipeline.selfocc.evaluation.photos import _front_end, evaluate_photos, load_coco, load_mpii, pck_rows
 
@@ -58,7 +58,8 @@ def _training_samples(model_dir: Path) -> str:
 def run(data: Path, model_dir: Path, report: Path, front_ends: Sequence[str] = FRONT_ENDS,
         progress: bool = True) -> dict[str, Any]:
     """Evaluate, write ``pck.md`` / ``pck.csv``; returns the synthetic result and the photo rows."""
-    synthetic = evaluate_front_ends(model_dir, data, front_ends=front_ends, progress=progress)
+    weak = [f + DOUBLE_COUNTING for f in ("parts", "parts+selfocc") if f in front_ends]
+    synthetic = evaluate_front_ends(model_dir, data, front_ends=[*front_ends, *weak], progress=progress)
     skipped: list[dict[str, Any]] = []
     persons = load_coco(skipped=skipped) + load_mpii(skipped=skipped)
     photo_rows: dict[str, dict[str, Any]] = {}
@@ -73,9 +74,14 @@ def run(data: Path, model_dir: Path, report: Path, front_ends: Sequence[str] = F
         "(thorax-pelvis) as the length; left and right pooled per group; Total = mean of the groups.", "",
         f"## Synthetic test renders (`{data}`, {synthetic['samples']} images, held-out clips, both bodies)", "",
         synthetic_table(synthetic),
-        "Paper A (Table 1, HumanEva-I, HOG mixture of parts) reports that its self-occlusion step raises PCK. "
-        "Here it lowers it: the CNN part heatmaps rarely double-count a limb, while the step pushes parts that "
-        "legitimately overlap at 32 x 32 (shoulders and head, crossing legs) out of their true location.", "",
+        "Paper A (Table 1, HumanEva-I, HOG mixture of parts) reports that its self-occlusion step raises PCK "
+        "(+1.7). With the CNN part heatmaps it lowers it: they rarely double-count a limb, while the step pushes "
+        "parts that legitimately overlap at 32 x 32 (shoulders and head, crossing legs) out of their true "
+        "location. The rows marked *(double-counting)* run the same inference on deliberately weak scores in "
+        "paper A's setting (each left/right part's map is the maximum of its own and its mirror part's, as a "
+        "detector that cannot tell the left limb from the right scores both alike, then blurred by "
+        "1.5 cells: `pipeline.selfocc.front_end.detect.double_counted`); there the step has double counting "
+        "to undo, and the difference between the two rows is where it helps or not.", "",
         f"## Real photos (`images/coco`, `images/mpii` of the data directory: {len(persons)} persons, "
         f"{len(skipped)} skipped for lacking labels)", "",
         pck_table_markdown(photo_rows),

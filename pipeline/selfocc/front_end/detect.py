@@ -143,7 +143,8 @@ def _refine(hm: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 def detect_2d(rgb: np.ndarray | str | Path, front_end: str, box: Sequence[float] | None = None,
               detector: PartDetector | None = None, pictorial: Any = None,
-              threshold: float = LOW_CONFIDENCE_THRESHOLD, unary_weight: float = 1.0) -> Detection2D:
+              threshold: float = LOW_CONFIDENCE_THRESHOLD, unary_weight: float = 1.0,
+              double_count: bool = False) -> Detection2D:
     """One person's 2D pose (HumanEva-15) with the chosen front end.
 
     Args:
@@ -156,6 +157,9 @@ def detect_2d(rgb: np.ndarray | str | Path, front_end: str, box: Sequence[float]
         threshold: mean part score under which the result is flagged ``low_confidence``.
         unary_weight: factor on the log-score maps relative to the springs in the pictorial
             inference (1: both are log-likelihoods).
+        double_count: make the part scores deliberately weak in paper A's way (:func:`double_counted`:
+            a left part fires on the right limb as strongly as on its own, and blurred), the setting
+            in which its self-occlusion step is meant to help (an ablation, not for use).
 
     Returns:
         :class:`~pipeline.selfocc.front_end.types.Detection2D` in full-image pixels.
@@ -173,6 +177,8 @@ def detect_2d(rgb: np.ndarray | str | Path, front_end: str, box: Sequence[float]
 
     image = _as_rgb(rgb)
     hm, M, b = _heatmaps(detector, image, box)
+    if double_count:
+        hm = double_counted(hm)
     maps = np.log(np.maximum(hm, SCORE_FLOOR))
     res = infer(maps, pictorial, self_occlusion=front_end == "parts+selfocc", k=SELFOCC_K, sigma=SELFOCC_SIGMA,
                 unary_weight=unary_weight)
@@ -196,6 +202,27 @@ def detect_2d(rgb: np.ndarray | str | Path, front_end: str, box: Sequence[float]
         reasons.append(f"box is {b[3] - b[1]:.1f} px tall (< {MIN_BOX_HEIGHT_PX:.0f} px)")
     return Detection2D(joints_2d=joints, scores=scores, box=b, front_end=front_end, occluded=occluded,
                        low_confidence=bool(reasons), reason="; ".join(reasons))
+
+
+#: Blur (heatmap cells) of :func:`double_counted`'s weak scores.
+DOUBLE_COUNT_SIGMA = 1.5
+
+
+def double_counted(heatmaps: np.ndarray, sigma: float = DOUBLE_COUNT_SIGMA) -> np.ndarray:
+    """Weak, double-counting part scores from the part detector's (15, h, w) heatmaps: each left/right
+    part's map is the maximum of its own and its mirror part's (a detector that cannot tell the left
+    limb from the right, like paper A's HOG part templates, scores both limbs alike), then Gaussian
+    blurred by ``sigma`` cells (coarser localisation). Centre parts (head, neck, pelvis) are only
+    blurred."""
+    import cv2
+
+    from datagen.mocap import load_target
+    from pipeline.common.mirror import mirror_permutation
+    from pipeline.selfocc.front_end.part_detector import JOINT_SET
+
+    hm = np.asarray(heatmaps, dtype=np.float32)
+    both = np.maximum(hm, hm[mirror_permutation(list(load_target(JOINT_SET).joint_names))])
+    return np.stack([cv2.GaussianBlur(m, (0, 0), sigma) for m in both])
 
 
 def load_front_end(model_dir: str | Path) -> tuple[PartDetector, Any]:

@@ -1,7 +1,7 @@
 """Dataset generation throughput: where a sample's time goes, next to a bare bpy loop (a benchmark, not a test).
 
     .venv/bin/python benchmarks/datagen_throughput.py [--num 8] [--presets external_pinhole egocentric_fisheye]
-        [--quality 4] [--memory 0] [--sequence-length 0]
+        [--quality 4] [--memory 0] [--sequence-length 0] [--warmup 0]
 
 For each preset, in this process (the bpy wheel), after one warm-up sample:
 
@@ -91,18 +91,29 @@ def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
     return float(10 * np.log10(255.0 ** 2 / max(float(d.mean()), 1e-12)))
 
 
-def datagen_run(cfg: dict[str, Any], tmp: Path, num: int, phases: CyclesPhases) -> tuple[list[dict[str, float]], float]:
+def datagen_run(cfg: dict[str, Any], tmp: Path, num: int, phases: CyclesPhases,
+                warmup: int = 0) -> tuple[list[dict[str, float]], float]:
     """``num`` samples through run_indices (planning, grouping, the writer thread: what ``python -m
-    datagen`` does) after a warm-up sample; per-sample timings with their Cycles phases, and the wall time."""
+    datagen`` does) after a warm-up sample; per-sample timings with their Cycles phases, and the wall time.
+
+    ``warmup``: render that many more samples first in the same run (the same stage, so what a worker
+    loads once — textures, shape targets, garment templates, motion files — is loaded) and time only
+    the ``num`` after them: a long run's steady state."""
     from datagen.blender.render_setup import resolve_device
     from datagen.blender.worker import run_indices
 
     device = resolve_device(cfg["render"]["device"], cfg["render"]["gpu_backend"])
     run_indices(cfg, tmp / "warmup", 0, [0], device=device)
     phases.take()
+    marks: list[float] = []
     t0 = time.perf_counter()
-    rows = run_indices(cfg, tmp / "out", 1, range(num), device=device)
-    wall = time.perf_counter() - t0
+    rows = run_indices(cfg, tmp / "out", 1, range(warmup + num), device=device,
+                       progress=lambda index, t: marks.append(time.perf_counter()))
+    wall = time.perf_counter() - (marks[warmup - 1] if warmup else t0)
+    if warmup:
+        rows = rows[warmup:]
+        if len(phases.calls) == len(rows) + warmup:
+            phases.calls = phases.calls[warmup:]
     if len(phases.calls) == len(rows):  # one render call per sample, in order
         for row, call in zip(rows, phases.calls, strict=True):
             row.update(call)
@@ -277,6 +288,9 @@ def bench_config(preset: str, args: argparse.Namespace) -> dict[str, Any]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num", type=int, default=8, help="samples per preset (after one warm-up)")
+    parser.add_argument("--warmup", type=int, default=0,
+                        help="samples rendered first and not timed (a long run's steady state: textures, shape "
+                             "targets, garments and motions loaded)")
     parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--presets", nargs="*", default=["external_pinhole", "egocentric_fisheye"],
@@ -305,12 +319,13 @@ def run(args: argparse.Namespace, report: Any) -> int:
 
     cores = os.cpu_count() or 1
     say(f"Blender {bpy.app.version_string}, {args.size}x{args.size}, {args.samples} spp + denoising, "
-          f"{cores} cores, device {args.device}, {args.num} samples per preset after a warm-up")
+          f"{cores} cores, device {args.device}, {args.num} samples per preset after a warm-up"
+          + (f" (datagen: after {args.warmup} more)" if args.warmup else ""))
     phases = CyclesPhases()
     for preset in args.presets:
         cfg = bench_config(preset, args)
         with tempfile.TemporaryDirectory() as tmp:
-            rows, wall_total = datagen_run(cfg, Path(tmp), args.num, phases)
+            rows, wall_total = datagen_run(cfg, Path(tmp), args.num, phases, args.warmup)
             seq_rows, seq_wall = (sequence_run(cfg, Path(tmp), args.num, args.sequence_length, phases)
                                   if args.sequence_length > 1 else ([], 0.0))
             bare = bare_run(cfg, Path(tmp), args.num, denoise=True)

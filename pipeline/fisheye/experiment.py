@@ -78,6 +78,7 @@ class Recipe:
     backbone: int = 18
     deconv_channels: int = 128
     hidden: int = 1024
+    dropout: float = 0.5
     sigma: float = 1.0
     window: int = 7
     pretrain_steps: int = 2500
@@ -100,8 +101,8 @@ class Recipe:
     def model_config(self) -> FisheyeConfig:
         """The architecture (``detach_2d``: losses other than the heatmap one stop at the image branch)."""
         sampler = FisheyeSampler(self.image_size, self.image_size)
-        return FisheyeConfig.from_sampler(sampler, backbone=self.backbone,
-                                          deconv_channels=self.deconv_channels, hidden=self.hidden, detach_2d=True)
+        return FisheyeConfig.from_sampler(sampler, backbone=self.backbone, deconv_channels=self.deconv_channels,
+                                          hidden=self.hidden, dropout=self.dropout, detach_2d=True)
 
     def base_loss(self) -> LossWeights:
         """Paper lambdas with the heatmap Gaussian scaled to the heatmap resolution."""
@@ -465,7 +466,8 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
                         f"{r.head_steps} steps x {r.head_batch} (lr {r.head_lr:g})"),
         "detect_px_train": detection_error_px(train_pool, cache_train),
         "detect_px_test": detection_error_px(test_pool, cache_test),
-        "seconds": time.perf_counter() - t0, "limits": LIMITS.format(train_samples=len(train_pool["id"])),
+        "seconds": time.perf_counter() - t0, "limits": LIMITS.format(train_samples=len(train_pool["id"]),
+                                                                           train_bodies=body_kinds(train_dir)),
         "command": (f"python -m pipeline.fisheye.experiment --train {train_dir} --test {test_dir} --work {work} "
                     f"--checkpoint {checkpoint} --report {report}"),
     })

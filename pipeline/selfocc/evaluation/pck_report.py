@@ -45,6 +45,21 @@ def synthetic_table(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _step_effect(synthetic: dict[str, Any]) -> str:
+    """One sentence: the self-occlusion step's change of total PCK with the detector's and the weak scores."""
+    fe = synthetic["front_ends"]
+    parts = []
+    for suffix, what in (("", "the part detector's scores"), (DOUBLE_COUNTING, "the double-counting scores")):
+        a, b = fe.get("parts" + suffix), fe.get("parts+selfocc" + suffix)
+        if a and b:
+            parts.append(f"{100 * (b['pck_total_groups'] - a['pck_total_groups']):+.1f} with {what}")
+    if not parts:
+        return ""
+    return ("Measured change of total PCK by the step: " + ", ".join(parts) + " (paper A: +1.7). Where both are "
+            "negative the step, as implemented with the paper's rule, removes more correct overlaps than "
+            "double counts on these renders.")
+
+
 def _training_samples(model_dir: Path) -> str:
     """How many renders the part detector in ``model_dir`` was trained on (its json), or ``"?"``."""
     import json
@@ -80,8 +95,8 @@ def run(data: Path, model_dir: Path, report: Path, front_ends: Sequence[str] = F
         "location. The rows marked *(double-counting)* run the same inference on deliberately weak scores in "
         "paper A's setting (each left/right part's map is the maximum of its own and its mirror part's, as a "
         "detector that cannot tell the left limb from the right scores both alike, then blurred by "
-        "1.5 cells: `pipeline.selfocc.front_end.detect.double_counted`); there the step has double counting "
-        "to undo, and the difference between the two rows is where it helps or not.", "",
+        "1.5 cells: `pipeline.selfocc.front_end.detect.double_counted`), where the step has double counting "
+        "to undo. " + _step_effect(synthetic), "",
         f"## Real photos (`images/coco`, `images/mpii` of the data directory: {len(persons)} persons, "
         f"{len(skipped)} skipped for lacking labels)", "",
         pck_table_markdown(photo_rows),

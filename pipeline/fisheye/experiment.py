@@ -64,7 +64,8 @@ class Recipe:
 
     Image size 128 x 128 (heatmaps 32 x 32, Gaussians of sigma 1 cell in a 7-cell window: the
     paper's sigma 2 / 13 cells at 64 x 64, scaled with the resolution), ResNet-18, 128 deconvolution
-    channels; lifting MLP as the paper (1024 units, 2 residual blocks). Lifting pre-training on every
+    channels; lifting MLP as the paper (1024 units, 2 residual blocks; dropout 0.1: at 0.5 the held-out
+    mocap error was 80.3 mm against 70.0 mm after 2000 steps). Lifting pre-training on every
     shared take not held out (``pretrain_frame_step``), with ``pretrain_bodies`` bank bodies
     (body-proportion augmentation, :mod:`pipeline.fisheye.body_bank`; 0: the takes' own skeletons
     only), ``pretrain_bodies_per_clip`` of them per take (``pretrain_clips``: comma-separated motion
@@ -78,16 +79,16 @@ class Recipe:
     backbone: int = 18
     deconv_channels: int = 128
     hidden: int = 1024
-    dropout: float = 0.5
+    dropout: float = 0.1
     sigma: float = 1.0
     window: int = 7
-    pretrain_steps: int = 2500
-    pretrain_batch: int = 64
-    pretrain_lr: float = 5e-4
-    pretrain_lr_final: float = 0.0
-    pretrain_bodies: int = 0
-    pretrain_bodies_per_clip: int = 3
-    pretrain_frame_step: int = 1
+    pretrain_steps: int = 6000
+    pretrain_batch: int = 256
+    pretrain_lr: float = 2e-3
+    pretrain_lr_final: float = 5e-5
+    pretrain_bodies: int = 64
+    pretrain_bodies_per_clip: int = 4
+    pretrain_frame_step: int = 2
     pretrain_clips: str = ""
     image_steps: int = 1500
     image_batch: int = 16

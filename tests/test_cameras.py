@@ -224,6 +224,24 @@ def test_fisheye_sampler_is_deterministic_and_in_range() -> None:
     assert k1.min() < -0.04 and k1.max() > 0.04  # the range is actually covered
 
 
+def test_fisheye_sampler_batches_are_valid_lenses_of_the_same_distribution() -> None:
+    # a k1 range where a third of the draws are not monotonic at 190 degrees: every batch lens must be one
+    # KannalaBrandt accepts (no false accept), and the accepted ones follow the one-by-one sampler's
+    # distribution (no false reject: the batch's k1 reaches as far down)
+    sampler = FisheyeSampler(k1_range=(-0.2, 0.06), k2_range=(-0.01, 0.03))
+    f, cx, cy, k1, k2 = sampler.sample_batch(np.random.default_rng(3), 2000)
+    again = sampler.sample_batch(np.random.default_rng(3), 2000)
+    assert all(np.array_equal(a, b) for a, b in zip((f, cx, cy, k1, k2), again, strict=True))
+    for i in range(0, 2000, 7):
+        cameras.KannalaBrandt(fx=f[i], fy=f[i], cx=cx[i], cy=cy[i], k=(k1[i], k2[i], 0.0, 0.0), width=256,
+                              height=256, fov_deg=190.0)
+    single = np.array([sampler.sample(np.random.default_rng([5, i])).k[:2] for i in range(2000)])
+    for ours, theirs in ((k1, single[:, 0]), (k2, single[:, 1])):
+        assert abs(ours.mean() - theirs.mean()) < 0.004 and abs(ours.min() - theirs.min()) < 0.01
+    f0 = cameras.equidistant_focal(256, 190.0)
+    assert (0.9 * f0 <= f).all() and (f <= 1.1 * f0).all() and (np.abs(cx - 127.5) <= 0.03 * 256).all()
+
+
 def test_fisheye_sampler_refuses_ranges_that_are_mostly_invalid() -> None:
     with pytest.raises(CameraModelError, match="k1_range"):
         FisheyeSampler(k1_range=(-0.5, -0.3))

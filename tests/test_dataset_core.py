@@ -12,7 +12,7 @@ from datagen.core import cameras
 from datagen.core.geometry import transform_points
 from datagen.dataset.config import ConfigError, load_config
 from datagen.dataset.labels import OCCLUDED, OUTSIDE, VISIBLE, make_label, visibility
-from datagen.dataset.rigs import VIEWS16, body_facing, egocentric_camera, external_camera
+from datagen.dataset.rigs import VIEWS16, body_facing, egocentric_camera, egocentric_cameras, external_camera
 from datagen.dataset.sampling import PlanError, plan_sample, resolve_clips, sample_seed
 
 
@@ -107,6 +107,23 @@ def test_egocentric_camera_sees_the_body_below() -> None:
     assert fcam[2] > 0 and ccam[2] > 0  # both in front of the lens
     assert ccam[1] / ccam[2] < fcam[1] / fcam[2] < 0  # chest nearer the top edge than the feet, both above centre
     assert abs(fcam[0]) < 1e-9  # the body's midline is the image's vertical centre line
+
+
+def test_egocentric_cameras_batch_keeps_each_pose_apart() -> None:
+    rng = np.random.default_rng(4)
+    n = 6
+    head = rng.normal(size=(n, 3)) + [0, 0, 1.6]
+    fwd = rng.normal(size=(n, 3))
+    up = np.array([0.0, 0.0, 1.0]) + 0.2 * rng.normal(size=(n, 3))
+    pitch, jr, js = rng.uniform(0.9, 1.3, n), rng.uniform(-0.05, 0.05, (n, 3)), rng.uniform(-0.01, 0.01, (n, 3))
+    T = egocentric_cameras(head, fwd, up, pitch, 0.2, 0.1, jr, js)
+    for i in range(n):
+        single = egocentric_camera(head[i], fwd[i] / np.linalg.norm(fwd[i]), up[i], pitch[i], 0.2, 0.1, jr[i], js[i])
+        np.testing.assert_allclose(T[i], single, atol=1e-12)
+        R = T[i, :3, :3]
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) > 0
+    assert not np.allclose(T[0], T[1])
 
 
 def test_visibility_from_depth_and_parts() -> None:

@@ -45,10 +45,47 @@ def external_camera(target: np.ndarray, facing: np.ndarray, azimuth: float, elev
     return look_at_world_to_camera(eye, target, up=_UP, roll=roll)
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = _unit(np.asarray(axis, dtype=np.float64))
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
+def _rotations(axis: int, angles: np.ndarray) -> np.ndarray:
+    """``(N, 3, 3)`` rotations by ``angles`` (radians) about coordinate axis ``axis`` (Rodrigues)."""
+    K = np.zeros((3, 3))
+    K[(axis + 2) % 3, (axis + 1) % 3], K[(axis + 1) % 3, (axis + 2) % 3] = 1.0, -1.0
+    a = np.asarray(angles, dtype=np.float64)[:, None, None]
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def egocentric_cameras(head: np.ndarray, head_forward: np.ndarray, head_up: np.ndarray, pitch: np.ndarray,
+                       forward_m: float, up_m: float, jitter_rot: np.ndarray | None = None,
+                       jitter_shift: np.ndarray | None = None) -> np.ndarray:
+    """``(N, 4, 4)`` world-to-camera matrices of :func:`egocentric_camera` for ``N`` head poses at once.
+
+    ``head``, ``head_forward``, ``head_up``: ``(N, 3)``; ``pitch``: ``(N,)`` radians; ``jitter_rot`` and
+    ``jitter_shift``: ``(N, 3)`` (radians about the camera's x, y, z; metres along the head's forward,
+    left and up) or None.
+    """
+    fwd = _unit_rows(np.asarray(head_forward, dtype=np.float64))
+    up = np.asarray(head_up, dtype=np.float64)
+    up = _unit_rows(up - np.sum(up * fwd, axis=-1, keepdims=True) * fwd)
+    left = np.cross(up, fwd)
+    eye = np.asarray(head, dtype=np.float64) + forward_m * fwd + up_m * up
+    if jitter_shift is not None:
+        js = np.asarray(jitter_shift, dtype=np.float64)
+        eye = eye + js[:, :1] * fwd + js[:, 1:2] * left + js[:, 2:] * up
+    pitch = np.asarray(pitch, dtype=np.float64)[:, None]
+    z = np.cos(pitch) * fwd - np.sin(pitch) * up       # optical axis: forward and down
+    y = np.cos(pitch) * up + np.sin(pitch) * fwd       # image down (+y) points away from the wearer
+    R = np.stack([np.cross(y, z), y, z], axis=1)       # rows: the camera's axes in the world
+    if jitter_rot is not None:
+        jr = np.asarray(jitter_rot, dtype=np.float64)
+        for axis in range(3):
+            R = _rotations(axis, jr[:, axis]) @ R
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = -np.einsum("nij,nj->ni", R, eye)
+    return T
 
 
 def egocentric_camera(head: np.ndarray, head_forward: np.ndarray, head_up: np.ndarray, pitch: float,
@@ -61,22 +98,10 @@ def egocentric_camera(head: np.ndarray, head_forward: np.ndarray, head_up: np.nd
     optical axis tilted ``pitch`` below the head's forward direction. Image-up points back
     towards the wearer, so the chest appears near the top edge and the legs run down towards
     the centre (the feet are nearer the optical axis). ``jitter_rot`` (3 angles, radians, about the camera's x, y,
-    z) and ``jitter_shift`` (metres, head axes) model an imperfect mount.
+    z) and ``jitter_shift`` (metres, head axes) model an imperfect mount. One pose of :func:`egocentric_cameras`.
     """
-    fwd = _unit(np.asarray(head_forward, dtype=np.float64))
-    up = _unit(np.asarray(head_up, dtype=np.float64) - np.dot(head_up, fwd) * fwd)
-    left = np.cross(up, fwd)
-    eye = np.asarray(head, dtype=np.float64) + forward_m * fwd + up_m * up
-    if jitter_shift is not None:
-        eye = eye + jitter_shift[0] * fwd + jitter_shift[1] * left + jitter_shift[2] * up
-    z = np.cos(pitch) * fwd - np.sin(pitch) * up       # optical axis: forward and down
-    y = np.cos(pitch) * up + np.sin(pitch) * fwd       # image down (+y) points away from the wearer
-    x = np.cross(y, z)
-    R = np.stack([x, y, z])
-    if jitter_rot is not None:
-        for axis, angle in zip(np.eye(3), jitter_rot, strict=True):
-            R = _rotation(axis, angle) @ R
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = -R @ eye
-    return T
+    def row(v: np.ndarray | None) -> np.ndarray | None:
+        return None if v is None else np.asarray(v, dtype=np.float64).reshape(1, 3)
+
+    return egocentric_cameras(row(head), row(head_forward), row(head_up), np.array([pitch], dtype=np.float64),
+                              forward_m, up_m, row(jitter_rot), row(jitter_shift))[0]

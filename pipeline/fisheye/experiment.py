@@ -70,7 +70,8 @@ class Recipe:
     (body-proportion augmentation, :mod:`pipeline.fisheye.body_bank`; 0: the takes' own skeletons
     only), ``pretrain_bodies_per_clip`` of them per take (``pretrain_clips``: comma-separated motion
     globs instead of every shared take, e.g. for a quick check), a cosine learning-rate decay from
-    ``pretrain_lr`` to ``pretrain_lr_final`` (0: constant). The paper-sized recipe for a GPU:
+    ``pretrain_lr`` to ``pretrain_lr_final`` (0: constant); the image branch likewise from ``image_lr`` to
+    ``image_lr_final``. The paper-sized recipe for a GPU:
     ``--image-size 256 --backbone 50 --deconv-channels 256 --sigma 2 --window 13`` and
     larger step counts (README).
     """
@@ -90,9 +91,10 @@ class Recipe:
     pretrain_bodies_per_clip: int = 4
     pretrain_frame_step: int = 2
     pretrain_clips: str = ""
-    image_steps: int = 1500
+    image_steps: int = 3000
     image_batch: int = 16
     image_lr: float = 1e-3
+    image_lr_final: float = 5e-5
     head_steps: int = 800
     head_batch: int = 64
     head_lr: float = 2e-4
@@ -213,7 +215,8 @@ def train_image_branch(pool: dict[str, Any], recipe: Recipe, work: Path, progres
     out = work / "image_branch.pt"
     loss = dataclasses.replace(recipe.base_loss(), lambda_3d=0.0, lambda_ac=0.0)
     cfg = TrainConfig(kind="full", model=recipe.model_config(), loss=loss, lr=recipe.image_lr,
-                      batch_size=recipe.image_batch, steps=recipe.image_steps, seed=recipe.seed, save_every=250)
+                      lr_final=recipe.image_lr_final or None, batch_size=recipe.image_batch,
+                      steps=recipe.image_steps, seed=recipe.seed, save_every=250)
     resume = None
     if out.is_file():
         if read_checkpoint(out).step >= cfg.steps:
@@ -460,10 +463,12 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
         "test_samples": len(test_pool["id"]), "recipe": dataclasses.asdict(recipe),
         "recipe_text": (f"ResNet-{r.backbone} from scratch, {r.image_size} x {r.image_size} input, "
                         f"{r.deconv_channels}-channel deconvolutions, heatmap sigma {r.sigma:g} cells; lifting "
-                        f"pre-trained {r.pretrain_steps} steps x {r.pretrain_batch} mocap pairs"
+                        f"pre-trained {r.pretrain_steps} steps x {r.pretrain_batch} mocap pairs (lr {r.pretrain_lr:g}"
+                        + (f" cosine to {r.pretrain_lr_final:g}" if r.pretrain_lr_final else "") + ")"
                         + (f" ({r.pretrain_bodies} bank bodies, {r.pretrain_bodies_per_clip} per take)"
                            if r.pretrain_bodies else "") + "; image branch "
-                        f"{r.image_steps} steps x {r.image_batch} renders (lr {r.image_lr:g}); heads "
+                        f"{r.image_steps} steps x {r.image_batch} renders (lr {r.image_lr:g}"
+                        + (f" cosine to {r.image_lr_final:g}" if r.image_lr_final else "") + "); heads "
                         f"{r.head_steps} steps x {r.head_batch} (lr {r.head_lr:g})"),
         "detect_px_train": detection_error_px(train_pool, cache_train),
         "detect_px_test": detection_error_px(test_pool, cache_test),

@@ -104,6 +104,13 @@ def write_report(report: Path, results: dict[str, Any]) -> None:
         paper = PAPER_MPJPE_MM.get(name)
         lines.append(f"| {r['description']} | {r['detected']['mpjpe_mm']:.1f} | {r['gt2d']['mpjpe_mm']:.1f} | "
                      f"{f'{paper:.1f}' if paper else 'n/a'} |")
+    settings = results["settings"]
+    if "paper" in settings and "no_ac" in settings:
+        gap = settings["no_ac"]["detected"]["mpjpe_mm"] - settings["paper"]["detected"]["mpjpe_mm"]
+        gap_gt = settings["no_ac"]["gt2d"]["mpjpe_mm"] - settings["paper"]["gt2d"]["mpjpe_mm"]
+        paper_gap = PAPER_MPJPE_MM["no_ac"] - PAPER_MPJPE_MM["paper"]
+        lines += ["", f"The L_ac ablation's gap (without L_ac minus with it): {gap:+.1f} mm with detected 2D, "
+                  f"{gap_gt:+.1f} mm with ground-truth 2D; paper B: {paper_gap:+.1f} mm."]
     lines += ["", "## The lifting alone, before any image (ground-truth 2D)", "",
               "2048 pairs of the held-out takes through random paper-B lenses and head mounts, "
               f"{results['recipe']['image_size']} px images, on the takes' own (CMU) skeletons and retargeted "

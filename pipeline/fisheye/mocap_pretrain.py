@@ -53,10 +53,10 @@ from torch.utils.data import Dataset
 
 from datagen import mocap
 from datagen.core.camera_samplers import FisheyeSampler
-from datagen.core.cameras import CameraModelError, KannalaBrandt, equidistant_focal, kannala_brandt_project
+from datagen.core.cameras import KannalaBrandt, kannala_brandt_project
 from datagen.core.paths import data_dir
 from datagen.dataset.config import DEFAULTS
-from datagen.dataset.rigs import body_facing, egocentric_camera
+from datagen.dataset.rigs import body_facing, egocentric_camera, egocentric_cameras
 from datagen.dataset.sampling import sample_seed
 from pipeline.fisheye.body_bank import BankBody, BodyBank, retarget_clip
 
@@ -340,33 +340,19 @@ class MocapPairs(Dataset):
         rng = np.random.default_rng([self.seed, 11, int(step)])
         n = int(batch_size)
         g = rng.integers(self.num_frames, size=n)
-        pitch = np.radians(rng.uniform(*m.pitch_deg, size=n))[:, None]
+        pitch = np.radians(rng.uniform(*m.pitch_deg, size=n))
         jitter_rot = np.radians(rng.uniform(-1, 1, (n, 3)) * m.jitter_deg)
         jitter_shift = rng.uniform(-1, 1, (n, 3)) * m.jitter_m
-        fwd = _unit(flat["forward"][g])
-        up = flat["up"][g]
-        up = _unit(up - np.sum(up * fwd, axis=1, keepdims=True) * fwd)
-        left = np.cross(up, fwd)
-        eye = flat["head"][g] + (m.forward_m + jitter_shift[:, :1]) * fwd + jitter_shift[:, 1:2] * left \
-            + (m.up_m + jitter_shift[:, 2:]) * up
-        z = np.cos(pitch) * fwd - np.sin(pitch) * up
-        y = np.cos(pitch) * up + np.sin(pitch) * fwd
-        R = np.stack([np.cross(y, z), y, z], axis=1)  # rows: camera axes in the world
-        for axis in range(3):  # the mount's jitter about the camera's x, y, z (datagen.dataset.rigs._rotation)
-            K = np.zeros((3, 3))
-            K[(axis + 2) % 3, (axis + 1) % 3], K[(axis + 1) % 3, (axis + 2) % 3] = 1.0, -1.0
-            a = jitter_rot[:, axis][:, None, None]
-            R = (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)) @ R
-        t = -np.einsum("nij,nj->ni", R, eye)
+        T = egocentric_cameras(flat["head"][g], flat["forward"][g], flat["up"][g], pitch, m.forward_m, m.up_m,
+                               jitter_rot, jitter_shift)
+        R, t = T[:, :3, :3], T[:, :3, 3]
         cam = np.einsum("nij,nkj->nki", R, flat["joints"][g]) + t[:, None]
-        f, cx, cy, k1, k2 = self._lenses(rng, n)
+        f, cx, cy, k1, k2 = sam.sample_batch(rng, n)
         uv = np.asarray(kannala_brandt_project(cam, f[:, None], f[:, None], cx[:, None], cy[:, None], k1[:, None],
                                                k2[:, None]))
         theta = np.arctan2(np.linalg.norm(cam[..., :2], axis=-1), cam[..., 2])
         inside = (theta <= math.radians(sam.fov_deg) / 2 + 1e-12) & (uv[..., 0] >= -0.5) \
             & (uv[..., 0] < sam.width - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < sam.height - 0.5)
-        T = np.tile(np.eye(4), (n, 1, 1))
-        T[:, :3, :3], T[:, :3, 3] = R, t
         zeros = np.zeros(n)
         clip_of = flat["clip"][g]
         return {
@@ -380,27 +366,6 @@ class MocapPairs(Dataset):
             "clip": [str(self.clips[c].path) for c in clip_of], "body": [self.clips[c].body for c in clip_of],
             "frame": torch.from_numpy(flat["frames"][g].astype(np.int64)),
         }
-
-    def _lenses(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
-        """``n`` lenses of the sampler's distribution (rejecting non-monotonic ones, as the sampler does)."""
-        sam = self.sampler
-        f0 = equidistant_focal(sam.width, sam.fov_deg)
-        out = np.zeros((5, n))
-        todo = np.arange(n)
-        theta = np.linspace(0.0, math.radians(sam.fov_deg) / 2, 64)
-        for _ in range(1000):
-            k = len(todo)
-            draw = np.stack([f0 * rng.uniform(*sam.f_scale_range, k),
-                             (sam.width - 1) / 2 + rng.uniform(-1, 1, k) * sam.principal_jitter * sam.width,
-                             (sam.height - 1) / 2 + rng.uniform(-1, 1, k) * sam.principal_jitter * sam.height,
-                             rng.uniform(*sam.k1_range, k), rng.uniform(*sam.k2_range, k)])
-            slope = 1 + 3 * draw[3][:, None] * theta ** 2 + 5 * draw[4][:, None] * theta ** 4  # d theta_d / d theta
-            ok = (slope > 0).all(axis=1)
-            out[:, todo[ok]] = draw[:, ok]
-            todo = todo[~ok]
-            if not len(todo):
-                return tuple(out)
-        raise CameraModelError("MocapPairs: no monotonic lens found in 1000 draws")  # pragma: no cover
 
     def batches(self, batch_size: int, start_step: int = 0) -> Iterator[dict[str, Any]]:
         """Consecutive batches: step s holds indices [s * batch_size, (s + 1) * batch_size) (to ``len``)."""

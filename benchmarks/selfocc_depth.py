@@ -41,7 +41,9 @@ def main() -> int:
     world, ids, _ = data.sample_poses(test, args.frames_per_clip, 1)
     views = data.build_view_set(test, args.frames_per_clip, seed=1, base=model.base_, global_base=model.global_base_)
     cam, root = views.camera.to_dict(), model.root_
-    rows: dict[str, list[tuple[float, float, float, float]]] = {}
+    size = {c: data.mean_bone_lengths(views.poses_body[views.clip_ids == c], views.bones).sum()
+            / model.model_lengths_.sum() for c in set(views.clip_ids.tolist())}
+    rows: dict[str, list[tuple[float, ...]]] = {}
     for v in range(0, views.n_views, args.view_step):
         for i in range(views.n_poses):
             gt = views.joints_cam[v, i]
@@ -52,20 +54,16 @@ def main() -> int:
             T = views.world_to_camera[v, i] @ floor_frame
             est_floor = model.estimate(views.pixels[v, i], {**cam, "world_to_camera": T.tolist()},
                                        floor_prior=CMU_FLOOR).joints_3d_cam
-            err = [float(np.linalg.norm(p - gt, axis=1).mean()) * 1000 for p in (est, est * ratio, est_floor)]
+            candidates = (est, est * ratio, est * size[str(ids[i])], est_floor)
+            err = [float(np.linalg.norm(p - gt, axis=1).mean()) * 1000 for p in candidates]
             rows.setdefault(str(ids[i]), []).append((ratio, *err))
     print("| take | subject size / model | true / estimated depth (sd) | MPJPE abs. | at the true depth | "
-          "with the floor cue | n |\n|---|---:|---:|---:|---:|---:|---:|")
+          "with the subject's size | with the floor cue | n |\n|---|---:|---:|---:|---:|---:|---:|---:|")
     for take, r in [*sorted(rows.items()), ("all", [x for v in rows.values() for x in v])]:
         a = np.asarray(r)
-        if take == "all":
-            size = ""
-        else:
-            idx = np.flatnonzero(views.clip_ids == take)
-            lengths = data.mean_bone_lengths(views.poses_body[idx], views.bones)
-            size = f"{lengths.sum() / model.model_lengths_.sum():.3f}"
-        print(f"| {take} | {size} | {a[:, 0].mean():.3f} ({a[:, 0].std():.3f}) | {a[:, 1].mean():.1f} | "
-              f"{a[:, 2].mean():.1f} | {a[:, 3].mean():.1f} | {len(a)} |")
+        subject = f"{size[take]:.3f}" if take in size else ""
+        print(f"| {take} | {subject} | {a[:, 0].mean():.3f} ({a[:, 0].std():.3f}) | "
+              f"{a[:, 1].mean():.1f} | {a[:, 2].mean():.1f} | {a[:, 3].mean():.1f} | {a[:, 4].mean():.1f} | {len(a)} |")
     return 0
 
 

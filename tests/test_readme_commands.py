@@ -193,14 +193,13 @@ TABLE = [
         set={"--nproc_per_node": "2"},  # --device cpu: Gloo on CPUs, so 2 processes do not need 2 GPUs
         add=[*TINY_TRAIN, "--batch-size", "4", "--backbone", "18", "--device", "cpu"],
         check=lambda r: _checkpoint(r, "runs/full_ddp.pt", "full")),
-    Cmd(".venv/bin/python -m datagen --config pipeline/fisheye/datasets/train.toml --out out/ego_train",
-        set={"--num": "2"}, check=lambda r: _labels(r, "out/ego_train", 2)),  # heads train on batches of 2
-    Cmd(".venv/bin/python -m pipeline.fisheye.experiment --train out/ego_train --test out/ego_test",
+    Cmd(".venv/bin/python -m datagen --config pipeline/fisheye/datasets/train_randomised.toml --out "
+        "out/ego_train_rand", set={"--num": "2"},
+        check=lambda r: _labels(r, "out/ego_train_rand", 2)),  # heads train on batches of 2
+    Cmd(".venv/bin/python -m pipeline.fisheye.experiment --train out/ego_train_rand --test out/ego_test",
         add=["--work", "{tmp}/out/fisheye_work", "--checkpoint", "{tmp}/fisheye.pt", "--report",
              "{tmp}/fisheye_report", *TINY_RECIPE, "--no-progress"],
         check=_files("{tmp}/fisheye.pt", "{tmp}/fisheye_report/report.md", "{tmp}/fisheye_report/results.csv")),
-    Cmd(".venv/bin/python -m datagen --config pipeline/fisheye/datasets/train_randomised.toml --out "
-        "out/ego_train_rand", set={"--num": "1"}, check=lambda r: _labels(r, "out/ego_train_rand", 1)),
     Cmd(".venv/bin/python scripts/gpu_recipe.py --out out/gpu_recipe", add=["--dry-run"], check=_gpu_recipe),
     # estimator A
     Cmd(".venv/bin/python -m pipeline estimate --estimator selfocc --image images/mpii/",

@@ -140,6 +140,9 @@ def run_estimates(out: Path, python: str, checkpoints: dict[str, Path | None], p
                 est = run_estimator(python, estimator, image, est_dir / f"{name}.{estimator}.json", device,
                                     camera=camera, checkpoint=ckpt, search_path=REPO_ROOT, timeout=timeout)
             except (EstimatorError, EstimateFileError) as exc:
+                if any(r.estimator == estimator for r in records):  # it ran before: this image's failure
+                    warn(warnings, f"{who} on {image}: {exc}; going on with the next image")
+                    continue
                 rest = len(jobs) - 1 - jobs.index((where, sid, index))
                 warn(warnings, f"{who} on {image}: {exc}" + (f"; skipping its other {rest} image(s)" if rest else ""))
                 break

@@ -475,7 +475,7 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
         "seconds": time.perf_counter() - t0, "limits": LIMITS.format(train_samples=len(train_pool["id"]),
                                                                            train_bodies=body_kinds(train_dir)),
         "command": (f"python -m pipeline.fisheye.experiment --train {train_dir} --test {test_dir} --work {work} "
-                    f"--checkpoint {checkpoint} --report {report}"),
+                    f"--checkpoint {_shown(checkpoint)} --report {_shown(report)}"),
     })
     empty = image_features(image_model, {"image": without_person(test_pool)}, device=device)
     results["confidence"] = confidence_threshold_from(cache_test["conf"].mean(dim=1), empty["conf"].mean(dim=1))
@@ -486,6 +486,14 @@ def run(train_dir: Path, test_dir: Path, work: Path, checkpoint: Path, report: P
     write_report(report, results)
     atomic_write_json(report / "results.json", results)
     return results
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it is below it (a report's command reads the same anywhere)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 if __name__ == "__main__":  # python -m pipeline.fisheye.experiment; the command line is in pipeline.cli

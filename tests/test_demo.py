@@ -124,3 +124,27 @@ def test_demo_full_path(tmp_path: Path, capsys) -> None:
 def test_demo_reports_a_missing_clip(tmp_path: Path, capsys) -> None:
     assert demo.main(["--clip", str(tmp_path / "nope.bvh"), "--out", str(tmp_path)]) == 2
     assert "nope.bvh" in capsys.readouterr().err
+
+
+def test_demo_estimates_go_on_past_one_images_failure(tmp_path: Path) -> None:
+    """An image the estimator fails on, after it has run on another, skips that image only; a failure on the
+    first image (the estimator may not work at all) skips the rest, with the count in the warning."""
+    import sys
+
+    from demo.estimates import run_estimates
+    from tests.fixtures_dataset import make_synthetic_dataset
+
+    out = tmp_path / "demo"
+    root = make_synthetic_dataset(out / "egocentric_fisheye", n=3, width=64, height=64)
+    labels = sorted((root / "labels").glob("*.json"))
+    images = [root / json.loads(p.read_text())["image"] for p in labels]
+    checkpoints = {"fisheye": _untrained_fisheye_checkpoint(tmp_path / "fe.pt"), "selfocc": tmp_path / "no_model"}
+    images[1].write_bytes(b"not an image")
+    warnings: list[str] = []
+    records = run_estimates(out, sys.executable, checkpoints, None, warnings)
+    assert [r.sample_id for r in records] == [labels[0].stem, labels[2].stem]
+    assert any(str(images[1].name) in w and "going on with the next image" in w for w in warnings), warnings
+    images[0].write_bytes(b"not an image either")
+    warnings = []
+    assert run_estimates(out, sys.executable, checkpoints, None, warnings) == []
+    assert any("skipping its other 2 image(s)" in w for w in warnings), warnings

@@ -112,7 +112,7 @@ def test_egocentric_camera_sees_the_body_below() -> None:
 def test_egocentric_cameras_batch_keeps_each_pose_apart() -> None:
     rng = np.random.default_rng(4)
     n = 6
-    head = rng.normal(size=(n, 3)) + [0, 0, 1.6]
+    head = rng.normal(size=(n, 3)) + np.array([0.0, 0.0, 1.6])
     fwd = rng.normal(size=(n, 3))
     up = np.array([0.0, 0.0, 1.0]) + 0.2 * rng.normal(size=(n, 3))
     pitch, jr, js = rng.uniform(0.9, 1.3, n), rng.uniform(-0.05, 0.05, (n, 3)), rng.uniform(-0.01, 0.01, (n, 3))

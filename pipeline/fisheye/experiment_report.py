@@ -74,6 +74,17 @@ def per_joint_plot(rows: dict[str, dict[str, float]], path: Path, title: str) ->
     return path
 
 
+def _ablation_gap(settings: dict[str, Any]) -> list[str]:
+    """Report lines: the L_ac ablation's gap (without minus with, mm) next to paper B's; none without both rows."""
+    if "paper" not in settings or "no_ac" not in settings:
+        return []
+    gap = settings["no_ac"]["detected"]["mpjpe_mm"] - settings["paper"]["detected"]["mpjpe_mm"]
+    gap_gt = settings["no_ac"]["gt2d"]["mpjpe_mm"] - settings["paper"]["gt2d"]["mpjpe_mm"]
+    paper_gap = PAPER_MPJPE_MM["no_ac"] - PAPER_MPJPE_MM["paper"]
+    return ["", f"The L_ac ablation's gap (without L_ac minus with it): {gap:+.1f} mm with detected 2D, "
+            f"{gap_gt:+.1f} mm with ground-truth 2D; paper B: {paper_gap:+.1f} mm."]
+
+
 def write_report(report: Path, results: dict[str, Any]) -> None:
     """``report.md``, ``results.csv`` and ``per_joint.png`` from the results dict."""
     report.mkdir(parents=True, exist_ok=True)
@@ -104,13 +115,7 @@ def write_report(report: Path, results: dict[str, Any]) -> None:
         paper = PAPER_MPJPE_MM.get(name)
         lines.append(f"| {r['description']} | {r['detected']['mpjpe_mm']:.1f} | {r['gt2d']['mpjpe_mm']:.1f} | "
                      f"{f'{paper:.1f}' if paper else 'n/a'} |")
-    settings = results["settings"]
-    if "paper" in settings and "no_ac" in settings:
-        gap = settings["no_ac"]["detected"]["mpjpe_mm"] - settings["paper"]["detected"]["mpjpe_mm"]
-        gap_gt = settings["no_ac"]["gt2d"]["mpjpe_mm"] - settings["paper"]["gt2d"]["mpjpe_mm"]
-        paper_gap = PAPER_MPJPE_MM["no_ac"] - PAPER_MPJPE_MM["paper"]
-        lines += ["", f"The L_ac ablation's gap (without L_ac minus with it): {gap:+.1f} mm with detected 2D, "
-                  f"{gap_gt:+.1f} mm with ground-truth 2D; paper B: {paper_gap:+.1f} mm."]
+    lines += _ablation_gap(results["settings"])
     lines += ["", "## The lifting alone, before any image (ground-truth 2D)", "",
               "2048 pairs of the held-out takes through random paper-B lenses and head mounts, "
               f"{results['recipe']['image_size']} px images, on the takes' own (CMU) skeletons and retargeted "

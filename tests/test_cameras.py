@@ -242,6 +242,20 @@ def test_fisheye_sampler_batches_are_valid_lenses_of_the_same_distribution() -> 
     assert (0.9 * f0 <= f).all() and (f <= 1.1 * f0).all() and (np.abs(cx - 127.5) <= 0.03 * 256).all()
 
 
+def test_vectorised_monotonic_test_agrees_with_check_monotonic() -> None:
+    k1, k2 = (a.ravel() for a in np.meshgrid(np.linspace(-0.4, 0.2, 41), np.linspace(-0.05, 0.08, 41)))
+    theta_max = np.radians(95.0)
+    fast = cameras.monotonic_k1k2(k1, k2, theta_max)
+    slow = []
+    for a, b in zip(k1, k2, strict=True):
+        try:
+            cameras.check_monotonic((a, b), theta_max)
+            slow.append(True)
+        except CameraModelError:
+            slow.append(False)
+    assert fast.tolist() == slow and 0 < fast.sum() < len(fast)
+
+
 def test_fisheye_sampler_refuses_ranges_that_are_mostly_invalid() -> None:
     with pytest.raises(CameraModelError, match="k1_range"):
         FisheyeSampler(k1_range=(-0.5, -0.3))

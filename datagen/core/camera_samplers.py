@@ -16,6 +16,7 @@ from datagen.core.cameras import (
     Pinhole,
     check_monotonic,
     equidistant_focal,
+    monotonic_k1k2,
 )
 
 # --------------------------------------------------------------------------- random cameras
@@ -98,7 +99,6 @@ class FisheyeSampler:
         """``(f, cx, cy, k1, k2)``, each ``(n,)``: ``n`` lenses of :meth:`sample`'s distribution drawn at once
         (pixels, k3 = k4 = 0; non-monotonic draws rejected as there, from a different random stream)."""
         f0 = equidistant_focal(self.width, self.fov_deg)
-        s_max = (math.radians(self.fov_deg) / 2) ** 2
         out = np.zeros((5, n))
         todo = np.arange(n)
         for _ in range(1000):
@@ -107,11 +107,7 @@ class FisheyeSampler:
                              (self.width - 1) / 2 + rng.uniform(-1, 1, k) * self.principal_jitter * self.width,
                              (self.height - 1) / 2 + rng.uniform(-1, 1, k) * self.principal_jitter * self.height,
                              rng.uniform(*self.k1_range, k), rng.uniform(*self.k2_range, k)])
-            k1, k2 = draw[3], draw[4]
-            # theta_d'(theta) = 1 + 3 k1 s + 5 k2 s^2 with s = theta^2: its minimum over [0, s_max]
-            vertex = np.clip(np.divide(-3 * k1, 10 * k2, out=np.full(k, s_max), where=k2 > 0), 0.0, s_max)
-            lowest = np.minimum(1 + 3 * k1 * s_max + 5 * k2 * s_max ** 2, 1 + 3 * k1 * vertex + 5 * k2 * vertex ** 2)
-            ok = lowest > 0
+            ok = monotonic_k1k2(draw[3], draw[4], math.radians(self.fov_deg) / 2)
             out[:, todo[ok]] = draw[:, ok]
             todo = todo[~ok]
             if not len(todo):

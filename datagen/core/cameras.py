@@ -430,6 +430,15 @@ class Equidistant(KannalaBrandt):
         return out
 
 
+def monotonic_k1k2(k1: np.ndarray, k2: np.ndarray, theta_max: float) -> np.ndarray:
+    """Bool array: True where the lens ``(k1, k2, 0, 0)`` is monotonic on [0, theta_max] (:func:`check_monotonic`'s
+    test, vectorised for k3 = k4 = 0: the minimum of the quadratic 1 + 3 k1 s + 5 k2 s^2 over s in [0, theta_max^2])."""
+    k1, k2 = np.asarray(k1, dtype=np.float64), np.asarray(k2, dtype=np.float64)
+    s_max = float(theta_max) ** 2
+    vertex = np.clip(np.divide(-3 * k1, 10 * k2, out=np.full(np.shape(k1), s_max), where=k2 > 0), 0.0, s_max)
+    return np.minimum(1 + 3 * k1 * s_max + 5 * k2 * s_max ** 2, 1 + 3 * k1 * vertex + 5 * k2 * vertex ** 2) > 0
+
+
 def check_monotonic(k: tuple[float, ...], theta_max: float, model: str = "kannala_brandt",
                     fov_deg: float | None = None) -> None:
     """Raise CameraModelError unless theta_d(theta) strictly increases on [0, theta_max].
